@@ -1,0 +1,89 @@
+"""The paper's measures on hand-computed numbers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mission.metrics import (
+    Interval,
+    convergence_speeds,
+    intervals_apart,
+    mean_interval,
+    q_change,
+    success_rate,
+    t_quantile_two_sided,
+)
+
+
+@pytest.mark.parametrize(
+    ("df", "expected"),
+    # published two-sided 95% t quantiles (t_{0.975, df})
+    [(1, 12.7062), (2, 4.3027), (3, 3.1824), (4, 2.7764), (9, 2.2622), (19, 2.0930), (30, 2.0423)],
+)
+def test_t_quantile_matches_published_table(df: int, expected: float) -> None:
+    assert t_quantile_two_sided(0.95, df) == pytest.approx(expected, abs=1e-4)
+
+
+def test_t_quantile_at_99_percent() -> None:
+    assert t_quantile_two_sided(0.99, 10) == pytest.approx(3.1693, abs=1e-4)
+
+
+def test_t_quantile_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match="confidence"):
+        t_quantile_two_sided(1.5, 3)
+    with pytest.raises(ValueError, match="degrees of freedom"):
+        t_quantile_two_sided(0.95, 0)
+
+
+def test_mean_interval_hand_computed() -> None:
+    # 2, 4, 6, 8: mean 5, s = sqrt(20/3) = 2.5820, sem = 1.2910, t(3) = 3.1824 -> 4.1085
+    iv = mean_interval([2, 4, 6, 8])
+    assert iv.mean == 5.0
+    assert iv.n == 4
+    assert iv.half_width == pytest.approx(3.18245 * math.sqrt(20 / 3) / 2, rel=1e-5)
+    assert iv.format(1) == "5.0 ± 4.1"
+
+
+def test_mean_interval_degenerate_cases() -> None:
+    assert mean_interval([]).format() == "–"
+    one = mean_interval([7.0])
+    assert one.mean == 7.0 and math.isnan(one.half_width)
+    assert one.format(0) == "7"
+    assert mean_interval([3, 3, 3]).half_width == 0.0
+
+
+def test_intervals_apart() -> None:
+    assert intervals_apart(Interval(10, 1, 5), Interval(13, 1, 5))
+    assert not intervals_apart(Interval(10, 2, 5), Interval(13, 1.5, 5))
+    assert not intervals_apart(Interval(10, math.nan, 1), Interval(20, 1, 5))
+
+
+def test_convergence_speed_reproduces_paper_table_xiii() -> None:
+    # the paper's first outdoor trial (plain grassland): 69, 60, 39, 45, 39 -> 0.7, 0, –, 0, –
+    assert convergence_speeds([69, 60, 39, 45, 39]) == [pytest.approx(0.7), 0.0, None, 0.0, None]
+    # a monotone sequence reaching L before the end: defined, defined, 0, then undefined
+    speeds = convergence_speeds([110, 70, 49, 28, 28])
+    assert speeds[:3] == [pytest.approx(42 / 82), pytest.approx(21 / 42), 0.0]
+    assert speeds[3:] == [None, None]
+    assert convergence_speeds([]) == []
+
+
+def test_q_change_counts_rises_and_falls() -> None:
+    initial = np.array([[0.0, 1.0], [2.0, 3.0]])
+    final = np.array([[0.5, 1.0], [1.0, 3.0 + 1e-12]])
+    assert q_change(initial, final).increased == 2
+    change = q_change(initial, final, tolerance=1e-9)
+    assert (change.increased, change.decreased, change.total) == (1, 1, 2)
+
+
+def test_q_change_rejects_mismatched_tables() -> None:
+    with pytest.raises(ValueError, match=r"initial \(2,\), final \(3,\)"):
+        q_change(np.zeros(2), np.zeros(3))
+
+
+def test_success_rate() -> None:
+    assert success_rate([True, False, True, True]) == 0.75
+    assert math.isnan(success_rate([]))
