@@ -71,6 +71,7 @@ class Signing:
 class LinkCounters:
     """What the link saw: the companion's health figures and the tests' evidence."""
 
+    bytes_received: int = 0
     received: int = 0  # accepted messages handed to the caller
     sent: int = 0
     bad_frames: int = 0  # junk bytes, CRC errors, bad lengths
@@ -78,6 +79,8 @@ class LinkCounters:
     unsigned_rejected: int = 0  # unsigned packets refused while signing is required
     bad_signature_rejected: int = 0  # signed with another key or a replayed timestamp
     by_type: dict[str, int] = field(default_factory=dict)
+    # (sysid, compid) -> MAV_TYPE of heartbeats we ignored: says what is on the link instead
+    foreign_heartbeats: dict[tuple[int, int], int] = field(default_factory=dict)
 
 
 def signing_key_from_text(text: str) -> bytes:
@@ -216,6 +219,7 @@ class Link(ABC):
     # -- parsing, filtering, signing --------------------------------------------------------
 
     def _feed(self, data: bytes) -> None:
+        self.counters.bytes_received += len(data)
         msgs = self.mav.parse_buffer(data)
         if not msgs:
             return
@@ -230,6 +234,9 @@ class Link(ABC):
                 msg.get_srcComponent() != ident.target_compid
             ):
                 counters.foreign_ignored += 1
+                if mtype == "HEARTBEAT":
+                    src = (msg.get_srcSystem(), msg.get_srcComponent())
+                    counters.foreign_heartbeats[src] = msg.type
                 continue
             counters.received += 1
             counters.by_type[mtype] = counters.by_type.get(mtype, 0) + 1
