@@ -1,0 +1,270 @@
+"""The three HuMAQ agents: their Q-tables, action selection, rewards and learning rules.
+
+Each agent owns one table Q[state, action] plus the visit count of every entry (the learning
+rate decays with visits). The priority arbiter gives each agent its own actions (8 rotations,
+5 speed levels, continue / shut down); the joint arbiters widen every table to the joint
+action space. Rewards are the paper's eq. 3a / 3b for goal-seeking and obstacle-avoidance and
+the project's own for Hunger (see defaults.toml [hunger]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.humaq.config import ExplorationConfig, HumaqConfig, LearningConfig
+from companion.humaq.states import (
+    N_GOAL_STATES,
+    N_HUNGER_STATES,
+    N_OBSTACLE_STATES,
+    Percepts,
+    sector_toward,
+)
+from companion.humaq.types import N_SECTORS, Observation
+
+N_SPEED_LEVELS = 5  # Table VI
+CONTINUE, SHUTDOWN = 0, 1  # Hunger's actions
+
+QChange = tuple[int, int, float, float]  # (state, action, old, new)
+
+
+class QTable:
+    """Q values with per-entry visit counts, and the two update rules the arbiters use."""
+
+    def __init__(self, values: np.ndarray, visits: np.ndarray) -> None:
+        if values.ndim != 2 or values.shape != visits.shape:
+            raise ValueError(
+                f"Q values and visits must be 2-D of one shape, got {values.shape} and "
+                f"{visits.shape}"
+            )
+        self.values = np.array(values, dtype=np.float64)
+        self.visits = np.array(visits, dtype=np.int64)
+
+    @classmethod
+    def random(
+        cls, n_states: int, n_actions: int, learning: LearningConfig, rng: np.random.Generator
+    ) -> QTable:
+        """Set A's seeded random table."""
+        values = rng.uniform(learning.init_low, learning.init_high, size=(n_states, n_actions))
+        return cls(values, np.zeros((n_states, n_actions), dtype=np.int64))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.values.shape  # type: ignore[return-value]
+
+    def best_value(self, state: int, allowed: np.ndarray | None = None) -> float:
+        """max_b Q(state, b) over the allowed actions."""
+        row = self.values[state]
+        return float(row[allowed].max() if allowed is not None else row.max())
+
+    def watkins(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int | None,
+        learning: LearningConfig,
+        next_allowed: np.ndarray | None = None,
+    ) -> QChange:
+        """Q(x,a) += beta(n) * (r + gamma * max_b Q(x',b) - Q(x,a)); terminal if next_state is
+        None (no bootstrap)."""
+        future = 0.0 if next_state is None else self.best_value(next_state, next_allowed)
+        return self._move(state, action, reward + learning.gamma * future, learning)
+
+    def sarsa(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int | None,
+        next_action: int | None,
+        learning: LearningConfig,
+    ) -> QChange:
+        """Q(x,a) += beta(n) * (r + gamma * Q(x',a') - Q(x,a)); terminal if next_state is None."""
+        if next_state is None or next_action is None:
+            future = 0.0
+        else:
+            future = float(self.values[next_state, next_action])
+        return self._move(state, action, reward + learning.gamma * future, learning)
+
+    def _move(self, state: int, action: int, target: float, learning: LearningConfig) -> QChange:
+        old = float(self.values[state, action])
+        beta = learning.beta(int(self.visits[state, action]))
+        new = old + beta * (target - old)
+        self.values[state, action] = new
+        self.visits[state, action] += 1
+        return (int(state), int(action), old, float(new))
+
+
+@dataclass(frozen=True)
+class Selection:
+    """One agent's (or arbiter's) choice, with whether it departed from the greedy action."""
+
+    action: int
+    greedy: int
+    explored: bool
+
+
+def greedy_action(row: np.ndarray, allowed: np.ndarray | None = None) -> int:
+    """argmax over the allowed actions; equal values -> the lowest action number."""
+    if allowed is None:
+        return int(np.argmax(row))
+    candidates = np.flatnonzero(allowed)
+    if candidates.size == 0:
+        raise ValueError("no allowed action to choose from")
+    return int(candidates[np.argmax(row[candidates])])
+
+
+def select_action(
+    row: np.ndarray,
+    exploration: ExplorationConfig,
+    runs_completed: int,
+    rng: np.random.Generator,
+    allowed: np.ndarray | None = None,
+) -> Selection:
+    """Epsilon-greedy or softmax choice over one table row, decayed by the runs completed.
+
+    Always draws the same number of variates from `rng` for a given strategy, so a replay
+    with the same generator state makes the same choice."""
+    greedy = greedy_action(row, allowed)
+    candidates = np.arange(row.size) if allowed is None else np.flatnonzero(allowed)
+    if exploration.strategy == "epsilon_greedy":
+        epsilon = exploration.epsilon(runs_completed)
+        explore_draw, pick = rng.random(), rng.integers(candidates.size)
+        action = int(candidates[pick]) if explore_draw < epsilon else greedy
+    else:
+        temperature = exploration.temperature(runs_completed)
+        q = row[candidates]
+        weights = np.exp((q - q.max()) / temperature)
+        action = int(candidates[rng.choice(candidates.size, p=weights / weights.sum())])
+    return Selection(action=action, greedy=greedy, explored=action != greedy)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One completed step as the reward functions see it."""
+
+    obs: Observation
+    next_obs: Observation
+    percepts: Percepts
+    next_percepts: Percepts
+    sector: int | None  # sector moved toward (relative to the bow at decision time); None = still
+    shutdown: bool
+    reached_goal: bool
+
+    def moved_sector_in_next_sweep(self) -> int | None:
+        """The sector of the next sweep pointing in the absolute direction the rover moved."""
+        if self.sector is None:
+            return None
+        return sector_toward(
+            self.next_obs.sweep.heading_deg, self.obs.sweep.heading_deg, self.sector
+        )
+
+
+class Agent:
+    """An agent: a named table over its states, and how it reads its state off the percepts."""
+
+    name: str = ""
+    n_states: int = 0
+
+    def __init__(self, table: QTable) -> None:
+        if table.shape[0] != self.n_states:
+            raise ValueError(
+                f"{self.name} table must have {self.n_states} states, got {table.shape[0]}"
+            )
+        self.table = table
+
+    def state(self, percepts: Percepts) -> int:
+        raise NotImplementedError
+
+    def reward(self, step: Transition, config: HumaqConfig) -> float:
+        """The agent's raw (unweighted) reward for `step`."""
+        raise NotImplementedError
+
+
+class GoalSeekingAgent(Agent):
+    """Light seeking: states (b1, b2, b3, rep), actions rotate k*45 degrees clockwise."""
+
+    name = "goal"
+    n_states = N_GOAL_STATES
+    n_actions = N_SECTORS
+
+    def state(self, percepts: Percepts) -> int:
+        return percepts.goal
+
+    def reward(self, step: Transition, config: HumaqConfig) -> float:
+        """Eq. 3a: light gain in the direction moved (the same absolute heading in both sweeps),
+        plus the repetition term, plus the goal bonus on arrival."""
+        if step.shutdown:
+            return 0.0
+        reward = config.rewards.repetition_term(bool(step.next_percepts.rep))
+        after = step.moved_sector_in_next_sweep()
+        if after is not None and step.sector is not None:
+            reward += step.next_obs.sweep.light[after] - step.obs.sweep.light[step.sector]
+        if step.reached_goal:
+            reward += config.rewards.goal_reached
+        return float(reward)
+
+
+class ObstacleAvoidanceAgent(Agent):
+    """Obstacle avoidance: states (zone(b1), zone(b2), zone(b3), rep), actions speed levels."""
+
+    name = "obstacle"
+    n_states = N_OBSTACLE_STATES
+    n_actions = N_SPEED_LEVELS
+
+    def state(self, percepts: Percepts) -> int:
+        return percepts.obstacle
+
+    def reward(self, step: Transition, config: HumaqConfig) -> float:
+        """Eq. 3b: the free distance (cm, clipped to the sensor's range) in the direction moved,
+        read from the next sweep, plus the repetition term."""
+        if step.shutdown:
+            return 0.0
+        reward = config.rewards.repetition_term(bool(step.next_percepts.rep))
+        after = step.moved_sector_in_next_sweep()
+        if after is not None:
+            distance = step.next_obs.sweep.range_cm[after]
+            reward += min(max(distance, 0.0), config.rewards.max_range_cm)
+        return float(reward)
+
+
+class HungerAgent(Agent):
+    """Battery: states fine / low, actions continue / shut down."""
+
+    name = "hunger"
+    n_states = N_HUNGER_STATES
+    n_actions = 2
+
+    def state(self, percepts: Percepts) -> int:
+        return percepts.hunger
+
+    def allowed(self, state: int, config: HumaqConfig) -> np.ndarray:
+        """Shutting down a healthy rover is not an option unless configured."""
+        allowed = np.ones(self.n_actions, dtype=bool)
+        if state == 0 and not config.hunger.allow_shutdown_when_fine:
+            allowed[SHUTDOWN] = False
+        return allowed
+
+    def reward_for(self, state: int, action: int, step: Transition, config: HumaqConfig) -> float:
+        """The project's Hunger rewards (defaults.toml [hunger])."""
+        h = config.hunger
+        if action == SHUTDOWN:
+            return h.reward_shutdown_low if state == 1 else h.reward_shutdown_ok
+        reward = h.reward_continue_low if state == 1 else h.reward_continue_ok
+        if step.next_percepts.battery_critical:
+            reward += h.reward_reached_critical
+        return float(reward)
+
+    def reward(self, step: Transition, config: HumaqConfig) -> float:
+        action = SHUTDOWN if step.shutdown else CONTINUE
+        return self.reward_for(step.percepts.hunger, action, step, config)
+
+
+AGENT_TYPES: dict[str, type[Agent]] = {
+    "hunger": HungerAgent,
+    "obstacle": ObstacleAvoidanceAgent,
+    "goal": GoalSeekingAgent,
+}
+AGENT_NAMES = ("hunger", "obstacle", "goal")  # priority order
