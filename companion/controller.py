@@ -1,0 +1,404 @@
+"""The run: connect -> preflight -> GUIDED + arm -> {sweep, decide, act, sweep, learn} -> HOLD.
+
+`run_mission` drives any `Policy` (HuMAQ or a baseline) over any `Link`. Every decision,
+wait and send is a function of the received messages, the configuration, the seed and the
+initial tables (vehicle time from time_boot_ms, never wall time), so replay that feeds the
+recorded messages back reproduces the run. Whatever ends the run, the tables are saved and
+the vehicle is left stopped in HOLD if the companion still has it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from companion.config import CompanionConfig
+from companion.head import Head, SensorTimeout
+from companion.humaq.types import Decision, Observation, Policy, Sweep, UpdateRecord
+from companion.link import Link, LinkError, LinkLost
+from companion.record import RunRecord, load_policy, save_policy
+from companion.sensors import Sensors
+from companion.vehicle import (
+    CommandFailed,
+    ControlLost,
+    PreflightError,
+    Vehicle,
+    VehicleError,
+    WatchdogStall,
+    heading_error_deg,
+    wrap_deg,
+)
+
+# end reasons (run.json, --json, RunSummary.end_reason)
+GOAL = "goal"
+HUNGER = "hunger_shutdown"
+UPDATE_LIMIT = "update_limit"
+LOSS_OF_CONTROL = "loss_of_control"
+LINK_LOST = "link_lost"
+INTERRUPTED = "interrupted"
+WATCHDOG = "watchdog"
+PREFLIGHT = "preflight_failed"
+ERROR = "error"
+
+
+@dataclass
+class RunSummary:
+    """What a run achieved and why it ended (the CLI's --json line and run.json summary)."""
+
+    reached_goal: bool
+    updates: int
+    sim_time_s: float
+    end_reason: str
+    run_dir: str | None
+    detail: str = ""
+    wall_time_s: float = 0.0
+    setpoint_timeouts: int = 0
+    setpoints_sent: int = 0
+    sweep_s: list[float] = field(default_factory=list)
+    decision_latency_s: list[float] = field(default_factory=list)  # wall: sense -> setpoint
+    link: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("sweep_s")
+        d.pop("decision_latency_s")
+        return d
+
+
+class StopRequested(Exception):
+    """SIGINT/SIGTERM (or the caller) asked the run to end."""
+
+
+class _Run:
+    def __init__(
+        self,
+        link: Link,
+        config: CompanionConfig,
+        policy: Policy,
+        record: RunRecord | None,
+        *,
+        on_update: Callable[[UpdateRecord, Observation], None] | None,
+        on_event: Callable[[str], None] | None,
+        stop_requested: Callable[[], bool],
+        link_factory: Callable[[], Link] | None,
+        qtables_path: Path | None,
+    ) -> None:
+        self.config = config
+        self.policy = policy
+        self.record = record
+        self.on_update = on_update
+        self.on_event = on_event or (lambda _text: None)
+        self.stop_requested = stop_requested
+        self.link_factory = link_factory
+        self.qtables_path = qtables_path
+        self.sensors = Sensors(config.sensors)
+        self.vehicle = self._make_vehicle(link)
+        self.head = Head(self.vehicle, config.head)
+        self.updates = 0
+        self.sweep_s: list[float] = []
+        self.latency_s: list[float] = []
+        self.started = False
+        self._save_meta = {"seed": config.run.seed}
+
+    def _make_vehicle(self, link: Link) -> Vehicle:
+        return Vehicle(
+            link,
+            self.config,
+            self.sensors,
+            on_statustext=lambda sev, text: self.on_event(f"vehicle: {text}"),
+        )
+
+    # -- phases -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        v = self.vehicle
+        v.connect()
+        self.on_event("connected: autopilot heartbeat received")
+        self._bring_up()
+
+    def _bring_up(self) -> None:
+        v = self.vehicle
+        for problem in v.request_streams():
+            self.on_event(f"warning: {problem}")
+        v.wait_ready()
+        found = v.preflight()
+        self.on_event("preflight ok: " + ", ".join(f"{k}={v:g}" for k, v in found.items()))
+        v.take_control()
+        self.on_event("in control: GUIDED, armed")
+
+    def observe(self) -> Observation:
+        self._check_stop()
+        t0 = self.vehicle.time_s or 0.0
+        sweep = self.head.sweep()
+        self.sweep_s.append(sweep.time_s - t0)
+        b = self.sensors.battery
+        return Observation(sweep, b.voltage, b.low, b.critical)
+
+    def loop(self) -> str:
+        cfg = self.config
+        self.policy.begin_run(cfg.run.run_index)
+        self.started = True
+        obs = self.observe()
+        while True:
+            if self._goal(obs.sweep):
+                return GOAL
+            if cfg.run.max_updates and self.updates >= cfg.run.max_updates:
+                return UPDATE_LIMIT
+            self._check_stop()
+            wall0 = time.perf_counter()
+            decision = self.policy.decide(obs)
+            if decision.shutdown:
+                self.vehicle.hold_position()
+                rec = self.policy.learn(obs, False)
+                self._log_update(rec, obs, obs, {"shutdown": True})
+                return HUNGER
+            act = self.act(decision, obs.sweep, wall0)
+            next_obs = self.observe()
+            reached = self._goal(next_obs.sweep)
+            rec = self.policy.learn(next_obs, reached)
+            self._log_update(rec, obs, next_obs, act)
+            obs = next_obs
+            if reached:
+                return GOAL
+
+    def _goal(self, sweep: Sweep) -> bool:
+        return max(sweep.light) >= self.config.goal.light_threshold
+
+    def _log_update(
+        self, rec: UpdateRecord, obs: Observation, next_obs: Observation, act: dict[str, Any]
+    ) -> None:
+        self.updates += 1
+        if self.record is not None:
+            self.record.write_update(rec, obs, next_obs, act)
+        if self.on_update is not None:
+            self.on_update(rec, next_obs)
+        every = self.config.run.save_every_updates
+        if every > 0 and self.updates % every == 0:
+            self.save_tables()
+
+    def act(self, decision: Decision, sweep: Sweep, wall0: float) -> dict[str, Any]:
+        """Turn to the chosen sector's absolute heading, drive one step, stop."""
+        v = self.vehicle
+        m = self.config.motion
+        st = self.config.steering
+        if decision.sector is None:
+            v.hold_position()
+            self.latency_s.append(time.perf_counter() - wall0)
+            v.sleep(m.stop_s)
+            return {"sector": None, "target_heading_deg": None, "speed_m_s": 0.0}
+        # Computed once from the heading the sweep was taken at; re-sent as an absolute target.
+        target = wrap_deg(sweep.heading_deg + 45.0 * decision.sector)
+        speed = m.speed_m_s(decision.speed_level)
+        turned = True
+        t_start = v.time_s or 0.0
+        if st.turn_in_place and decision.sector != 0:
+            v.set_target(target, 0.0)
+            self.latency_s.append(time.perf_counter() - wall0)
+            look_from = self.head.move_to(0)  # look ahead while turning: overlaps the turn
+            turned = v.wait_until(
+                lambda: (
+                    abs(heading_error_deg(target, v.heading_deg())) <= st.turn_tolerance_deg
+                    or self.stop_requested()
+                ),
+                st.turn_timeout_s,
+            )
+            self._check_stop()
+        else:
+            v.set_target(target, speed)
+            self.latency_s.append(time.perf_counter() - wall0)
+            look_from = self.head.move_to(0)
+        v.set_target(target, speed)
+        t_drive = v.time_s or 0.0
+        end = t_drive + m.step_s
+        rng = self.sensors.range
+
+        def blocked() -> bool:
+            r = rng.latest
+            return r is not None and r.time_s >= look_from and r.value <= m.zone0_cm
+
+        v.wait_until(lambda: (v.time_s or 0.0) >= end or blocked() or self.stop_requested(),
+                     m.step_s + 1.0)  # fmt: skip
+        cut = blocked()
+        v.set_target(target, 0.0)
+        v.sleep(m.stop_s)
+        self._check_stop()
+        return {
+            "sector": decision.sector,
+            "target_heading_deg": target,
+            "speed_m_s": speed,
+            "turned": turned,
+            "turn_s": t_drive - t_start,
+            "drive_s": (v.time_s or 0.0) - t_drive - m.stop_s,
+            "cut_short": cut,
+        }
+
+    def _check_stop(self) -> None:
+        if self.stop_requested():
+            raise StopRequested("stop requested (SIGINT/SIGTERM)")
+
+    # -- ending -----------------------------------------------------------------------------
+
+    def save_tables(self) -> None:
+        meta = {**self._save_meta, "updates": self.updates}
+        if self.qtables_path is not None:
+            save_policy(self.policy, self.qtables_path, meta)
+        if self.record is not None:
+            save_policy(self.policy, self.record.qtables_final, meta)
+
+    def reconnect(self) -> bool:
+        """After link loss: backoff, reopen, and resume only if the vehicle is still ours."""
+        rc = self.config.link.reconnect
+        if not rc.enabled or self.link_factory is None:
+            return False
+        delay = rc.backoff_initial_s
+        for attempt in range(1, rc.attempts + 1):
+            self.on_event(f"link lost: reconnect attempt {attempt}/{rc.attempts} in {delay:g} s")
+            time.sleep(delay)  # wall: the link is down, there is no vehicle time
+            try:
+                link = self.link_factory()
+            except LinkError as exc:
+                self.on_event(f"reconnect failed: {exc}")
+                delay = min(delay * 2, rc.backoff_max_s)
+                continue
+            if self.record is not None:
+                link.recorder = self.record.tlog
+            self.vehicle = self._make_vehicle(link)
+            self.head = Head(self.vehicle, self.config.head)
+            try:
+                self.vehicle.connect()
+            except VehicleError as exc:
+                self.on_event(f"reconnect failed: {exc}")
+                link.close()
+                delay = min(delay * 2, rc.backoff_max_s)
+                continue
+            if not rc.resume:
+                return False
+            v = self.vehicle
+            v.wait_until(lambda v=v: v.mode is not None, self.config.command.confirm_timeout_s)
+            if v.mode == 15 and v.armed:
+                v.in_control = True  # still GUIDED and armed: the vehicle was never taken
+                v.hold_position()
+                return True
+            if self.config.run.retake_guided:
+                self._bring_up()
+                return True
+            self.on_event(f"reconnected, but the vehicle is in mode {v.mode}: not taking it back")
+            return False
+        return False
+
+
+def run_mission(
+    link: Link,
+    config: CompanionConfig,
+    policy: Policy,
+    run_dir: str | Path | None = None,
+    *,
+    qtables_path: str | Path | None = None,
+    on_update: Callable[[UpdateRecord, Observation], None] | None = None,
+    on_event: Callable[[str], None] | None = None,
+    stop_requested: Callable[[], bool] | None = None,
+    link_factory: Callable[[], Link] | None = None,
+    connect_url: str = "",
+) -> RunSummary:
+    """One run of `policy` on the vehicle behind `link`; never raises for a vehicle problem.
+
+    `qtables_path`: the user's Q-table file, loaded at start (missing -> the policy's fresh
+    seeded table; damaged -> QTableError raised before anything is commanded) and saved at
+    the end and every `run.save_every_updates`; None leaves every user file untouched
+    (replay). `run_dir`: where the run record goes (None: no record). `link_factory` reopens
+    the link after a loss (reconnect policy in [link.reconnect]).
+    """
+    wall_start = time.perf_counter()
+    qpath = Path(qtables_path) if qtables_path is not None else None
+    loaded = load_policy(policy, qpath)
+    record = None
+    if run_dir is not None:
+        record = RunRecord(
+            Path(run_dir),
+            config,
+            seed=config.run.seed,
+            connect_url=connect_url,
+            extra={"qtables_path": str(qpath) if qpath else None, "qtables_start": loaded},
+        )
+        save_policy(policy, record.qtables_initial, {"seed": config.run.seed})
+        if link.recorder is None:
+            link.recorder = record.tlog
+    run = _Run(
+        link,
+        config,
+        policy,
+        record,
+        on_update=on_update,
+        on_event=on_event,
+        stop_requested=stop_requested or (lambda: False),
+        link_factory=link_factory,
+        qtables_path=qpath,
+    )
+    reason, detail = ERROR, ""
+    try:
+        try:
+            run.start()
+        except PreflightError as exc:
+            reason, detail = PREFLIGHT, str(exc)
+            raise _Done from None
+        while True:
+            try:
+                reason = run.loop()
+                break
+            except LinkLost as exc:
+                run.vehicle.release()
+                run.save_tables()
+                if run.reconnect():
+                    run.on_event("reconnected: resuming")
+                    continue
+                reason, detail = LINK_LOST, str(exc)
+                break
+    except _Done:
+        pass
+    except ControlLost as exc:
+        reason, detail = LOSS_OF_CONTROL, str(exc)
+    except WatchdogStall as exc:
+        reason, detail = WATCHDOG, str(exc)
+    except StopRequested as exc:
+        reason, detail = INTERRUPTED, str(exc)
+    except KeyboardInterrupt:
+        reason, detail = INTERRUPTED, "KeyboardInterrupt"
+    except LinkLost as exc:
+        reason, detail = LINK_LOST, str(exc)
+    except (VehicleError, SensorTimeout, CommandFailed, LinkError) as exc:
+        reason, detail = ERROR, f"{type(exc).__name__}: {exc}"
+    finally:
+        v = run.vehicle
+        try:
+            if v.in_control:
+                v.finish(disarm=config.run.disarm_at_end)
+        except (VehicleError, LinkError) as exc:
+            detail = f"{detail}; leaving control failed: {exc}".lstrip("; ")
+        if run.started:
+            policy.end_run()
+        if run.started:
+            run.save_tables()
+        summary = RunSummary(
+            reached_goal=reason == GOAL,
+            updates=run.updates,
+            sim_time_s=v.time_s or 0.0,
+            end_reason=reason,
+            run_dir=str(record.dir) if record else None,
+            detail=detail,
+            wall_time_s=time.perf_counter() - wall_start,
+            setpoint_timeouts=v.setpoint_timeouts,
+            setpoints_sent=v.setpoints_sent,
+            sweep_s=run.sweep_s,
+            decision_latency_s=run.latency_s,
+            link=asdict(v.link.counters),
+        )
+        if record is not None:
+            record.close(summary.to_json())
+    return summary
+
+
+class _Done(Exception):
+    """Internal: a phase ended the run with its reason already set."""

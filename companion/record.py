@@ -1,0 +1,150 @@
+"""The run directory (docs/interfaces.md §5) and the Q-table file between runs.
+
+A run directory holds everything replay needs to re-derive the run: the effective
+configuration, the seed, the initial and final tables, the tlog of both directions in the
+order the companion saw them, and one JSON line per update.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.config import CompanionConfig, dump_toml
+from companion.humaq import qtables
+from companion.humaq.types import Observation, Policy, UpdateRecord
+from companion.tlog import TlogWriter
+
+RUN_RECORD_VERSION = 1
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    if isinstance(value, set | frozenset):
+        return sorted(value)
+    raise TypeError(f"cannot write {type(value).__name__} to the run record")
+
+
+def to_json_line(obj: Any) -> str:
+    """One compact JSON line (numpy scalars and dataclasses converted)."""
+    return json.dumps(obj, default=_json_default, separators=(",", ":"), allow_nan=False)
+
+
+def load_policy(policy: Policy, path: Path | None) -> str:
+    """Load the Q-table file into `policy`: 'loaded', or 'fresh' if the file does not exist.
+
+    A damaged or mismatching file raises (QTableError / PolicyStateError): continuing from a
+    fresh table would silently throw away what earlier runs learned.
+    """
+    if path is None or not path.exists():
+        return "fresh"
+    state, _meta = qtables.load_state(path)
+    policy.load_state_dict(state)
+    return "loaded"
+
+
+def save_policy(policy: Policy, path: Path, meta: dict[str, Any]) -> None:
+    """Atomic save of the policy's state (tables, visits, exploration)."""
+    qtables.save_state(path, policy.state_dict(), meta)
+
+
+class RunRecord:
+    """Writes one run directory; `close` finishes run.json even after an error."""
+
+    def __init__(
+        self,
+        run_dir: Path,
+        config: CompanionConfig,
+        *,
+        seed: int,
+        connect_url: str,
+        extra: dict[str, Any] | None = None,
+    ) -> None:
+        self.dir = Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.config = config
+        self.run_json: dict[str, Any] = {
+            "version": RUN_RECORD_VERSION,
+            "seed": seed,
+            "connect_url": connect_url,
+            "config_path": config.source,
+            "start_wall_time": time.time(),
+            "end_wall_time": None,
+            "end_reason": None,
+            "summary": None,
+            **(extra or {}),
+        }
+        (self.dir / "config.toml").write_text(dump_toml(config.raw or {}))
+        self.tlog = TlogWriter(self.dir / "mavlink.tlog")
+        self._updates = (self.dir / "updates.jsonl").open("w")
+        self._write_run_json()
+
+    @property
+    def qtables_initial(self) -> Path:
+        return self.dir / "qtables_initial.npz"
+
+    @property
+    def qtables_final(self) -> Path:
+        return self.dir / "qtables_final.npz"
+
+    def write_update(
+        self, record: UpdateRecord, obs: Observation, next_obs: Observation, act: dict[str, Any]
+    ) -> None:
+        """One line: the sweeps, states, actions, arbitration, rewards and Q changes."""
+        line = {
+            "index": record.index,
+            "sweep": dataclasses.asdict(obs.sweep),
+            "battery_v": obs.battery_v,
+            "battery_low": obs.battery_low,
+            "next_sweep": dataclasses.asdict(next_obs.sweep),
+            "decision": {
+                "shutdown": record.decision.shutdown,
+                "sector": record.decision.sector,
+                "speed_level": record.decision.speed_level,
+                "info": record.decision.info,
+            },
+            "act": act,
+            "rewards": record.rewards,
+            "q_changes": record.q_changes,
+            "info": record.info,
+        }
+        self._updates.write(to_json_line(_finite(line)) + "\n")
+        self._updates.flush()
+        self.tlog.flush()
+
+    def close(self, summary: dict[str, Any]) -> None:
+        self.run_json["end_wall_time"] = time.time()
+        self.run_json["end_reason"] = summary.get("end_reason")
+        self.run_json["summary"] = summary
+        self._write_run_json()
+        self._updates.close()
+        self.tlog.close()
+
+    def _write_run_json(self) -> None:
+        tmp = self.dir / "run.json.tmp"
+        tmp.write_text(json.dumps(_finite(self.run_json), default=_json_default, indent=2) + "\n")
+        tmp.replace(self.dir / "run.json")
+
+
+def _finite(obj: Any) -> Any:
+    """Replace NaN/inf (never valid in JSON) by None, recursively."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {str(k): _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
