@@ -1,0 +1,338 @@
+"""Campaigns: sets A–E × N seeded trials × methods × missions, local processes or Ray.
+
+The unit of parallel work is one trial (all its sets run in order, because the tables carry
+over from set to set). A trial's result depends only on (mission, method, campaign seed, trial
+index), never on the worker that ran it or the backend, so results are gathered and written in
+trial order and a 2-worker or Ray campaign writes the same numbers as a 1-worker one.
+
+Seeds: trial t, set s draw their simulator seed and their policy seed from
+`numpy.random.SeedSequence(campaign_seed, spawn_key=(t, s, stream))`. The method is not in the
+key, so every method meets the same worlds and starts from the same random table: set A of
+`humaq` and of `fresh` are the same run.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import sys
+import tomllib
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from importlib import resources
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from mission.runner import RunResult, read_results, write_results
+
+SIM_STREAM, POLICY_STREAM = 0, 1  # SeedSequence streams of one (trial, set)
+RESULTS_FILE = "results.jsonl"
+
+
+class CampaignError(ValueError):
+    """Bad campaign input (unknown method or mission, bad counts, bad settings file)."""
+
+
+# --- settings -----------------------------------------------------------------------------
+
+
+def _merge(base: dict[str, Any], extra: dict[str, Any], where: str) -> None:
+    for key, value in extra.items():
+        path = f"{where}.{key}" if where else key
+        if key not in base:
+            raise CampaignError(f"{path}: unknown key (known: {sorted(base)})")
+        if isinstance(base[key], dict) and key != "humaq":
+            if not isinstance(value, dict):
+                raise CampaignError(f"{path}: expected a table, got {value!r}")
+            _merge(base[key], value, path)
+        else:
+            base[key] = value
+
+
+def default_settings() -> dict[str, Any]:
+    """The parsed mission/defaults.toml."""
+    text = resources.files("mission").joinpath("defaults.toml").read_text(encoding="utf-8")
+    return tomllib.loads(text)
+
+
+def load_settings(path: Path | None = None) -> dict[str, Any]:
+    """Defaults with an optional user file laid on top (same keys; unknown keys are errors)."""
+    settings = default_settings()
+    if path is not None:
+        try:
+            user = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise CampaignError(f"{path}: cannot read campaign settings: {exc}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise CampaignError(f"{path}: not valid TOML: {exc}") from exc
+        try:
+            _merge(settings, user, "")
+        except CampaignError as exc:
+            raise CampaignError(f"{path}: {exc}") from exc
+    return settings
+
+
+# --- seeds and specs ----------------------------------------------------------------------
+
+
+def derived_seed(campaign_seed: int, trial: int, set_index: int, stream: int) -> int:
+    """A 32-bit seed for one (trial, set, stream), independent of the method."""
+    seq = np.random.SeedSequence(campaign_seed, spawn_key=(trial, set_index, stream))
+    return int(seq.generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything a worker needs to run one trial (picklable: goes to processes / Ray)."""
+
+    mission: str
+    method: str
+    trial: int
+    sets: int
+    campaign_seed: int
+    out_dir: str  # this mission × method's directory; runs go to trial-NNN/set-X/
+    method_settings: dict[str, Any] = field(default_factory=dict)
+    runner_settings: dict[str, Any] = field(default_factory=dict)
+    q_change_tolerance: float = 0.0
+
+
+def run_trial(spec: TrialSpec) -> list[RunResult]:
+    """All sets of one trial, in order, carrying the policy state over when the method does."""
+    from mission.methods import build_policy, policy_tables
+    from mission.metrics import q_change
+    from mission.report import set_name
+    from mission.runner import run_once
+
+    carry = bool(spec.method_settings.get("carry_over", True))
+    results: list[RunResult] = []
+    policy = None
+    initial: dict[str, np.ndarray] = {}
+    for s in range(spec.sets):
+        policy_seed = derived_seed(spec.campaign_seed, spec.trial, 0 if carry else s, POLICY_STREAM)
+        if policy is None or not carry:
+            policy = build_policy(spec.method, spec.method_settings, policy_seed)
+            initial = {k: v.copy() for k, v in policy_tables(policy).items()}
+        run_dir = Path(spec.out_dir) / f"trial-{spec.trial:03d}" / f"set-{set_name(s)}"
+        result = run_once(
+            mission=spec.mission,
+            method=spec.method,
+            policy=policy,
+            run_index=s,
+            sim_seed=derived_seed(spec.campaign_seed, spec.trial, s, SIM_STREAM),
+            policy_seed=policy_seed,
+            run_dir=run_dir,
+            trial=spec.trial,
+            settings=spec.runner_settings,
+        )
+        final = policy_tables(policy)
+        changes = {
+            agent: q_change(initial[agent], table, spec.q_change_tolerance)
+            for agent, table in final.items()
+            if agent in initial
+        }
+        results.append(
+            RunResult(
+                **{
+                    **result.to_json(),
+                    "q_changes": {a: (c.increased, c.decreased) for a, c in changes.items()},
+                }
+            )
+        )
+    return results
+
+
+# --- backends -------------------------------------------------------------------------------
+
+
+def _run_local(specs: Sequence[TrialSpec], workers: int) -> Iterator[list[RunResult]]:
+    if workers <= 1:
+        for spec in specs:
+            yield run_trial(spec)
+        return
+    # spawn: workers start clean (no inherited threads, locks or open links)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(run_trial, spec) for spec in specs]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+def _run_ray(specs: Sequence[TrialSpec], address: str | None) -> Iterator[list[RunResult]]:
+    try:
+        import ray
+    except ImportError as exc:  # the optional `cluster` extra
+        raise CampaignError(
+            "--backend ray needs the `cluster` extra: pip install 'humaq-rover[cluster]'"
+        ) from exc
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(run_trial)
+        pending = [task.remote(spec) for spec in specs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# --- campaigns ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CampaignPlan:
+    """What to run: missions × methods × trials × sets, and where."""
+
+    missions: tuple[str, ...]
+    methods: tuple[str, ...]
+    sets: int
+    trials: int
+    seed: int
+    out_dir: Path
+    workers: int = 1
+    backend: str = "local"
+    address: str | None = None
+    settings: dict[str, Any] = field(default_factory=default_settings)
+
+    def validate(self) -> None:
+        """Clear errors for bad counts, unknown methods/backends."""
+        from mission.methods import METHODS
+
+        for name, value, low in (("sets", self.sets, 1), ("trials", self.trials, 1),
+                                 ("workers", self.workers, 1)):  # fmt: skip
+            if not isinstance(value, int) or value < low:
+                raise CampaignError(f"--{name}: expected an integer >= {low}, got {value!r}")
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise CampaignError(
+                f"--method: unknown method(s) {unknown}; expected one of {sorted(METHODS)} or 'all'"
+            )
+        if self.backend not in ("local", "ray"):
+            raise CampaignError(f"--backend: expected 'local' or 'ray', got {self.backend!r}")
+        if not self.missions:
+            raise CampaignError("--mission: expected at least one mission")
+
+    def cell_dir(self, mission: str, method: str) -> Path:
+        return self.out_dir / _safe_name(mission) / method
+
+    def specs(self) -> list[TrialSpec]:
+        methods = self.settings["methods"]
+        return [
+            TrialSpec(
+                mission=mission,
+                method=method,
+                trial=t,
+                sets=self.sets,
+                campaign_seed=self.seed,
+                out_dir=str(self.cell_dir(mission, method)),
+                method_settings=copy.deepcopy(methods.get(method, {})),
+                runner_settings=copy.deepcopy(self.settings["runner"]),
+                q_change_tolerance=float(self.settings["campaign"]["q_change_tolerance"]),
+            )
+            for mission in self.missions
+            for method in self.methods
+            for t in range(self.trials)
+        ]
+
+
+def _safe_name(mission: str) -> str:
+    """A mission file path becomes its stem as a directory name."""
+    return Path(mission).stem if mission.endswith(".toml") else mission
+
+
+def run_campaign(
+    plan: CampaignPlan,
+    progress: bool = True,
+    on_result: Callable[[list[RunResult]], None] | None = None,
+) -> list[RunResult]:
+    """Run every trial of the plan, write DIR/<mission>/<method>/results.jsonl, return all."""
+    plan.validate()
+    for mission in plan.missions:
+        _check_mission(mission)
+    specs = plan.specs()
+    plan.out_dir.mkdir(parents=True, exist_ok=True)
+    if plan.backend == "ray":
+        stream = _run_ray(specs, plan.address)
+    else:
+        stream = _run_local(specs, plan.workers)
+    collected: list[RunResult] = []
+    with tqdm(
+        total=len(specs),
+        desc="trials",
+        unit="trial",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+    ) as bar:
+        for trial_results in stream:
+            collected.extend(trial_results)
+            if on_result is not None:
+                on_result(trial_results)
+            last = trial_results[-1]
+            bar.set_postfix_str(f"{last.mission}/{last.method} last set {last.updates} upd")
+            bar.update(1)
+    for mission in plan.missions:
+        for method in plan.methods:
+            cell = [r for r in collected if r.mission == mission and r.method == method]
+            write_results(plan.cell_dir(mission, method) / RESULTS_FILE, cell)
+    return sorted(collected, key=lambda r: (r.mission, r.method, r.trial, r.set_index))
+
+
+def _check_mission(mission: str) -> None:
+    from sitl.missions import MissionError, load_mission
+
+    try:
+        load_mission(mission)
+    except MissionError as exc:
+        raise CampaignError(f"--mission: {exc}") from exc
+
+
+def load_campaign_results(out_dir: Path) -> list[RunResult]:
+    """Every results.jsonl under DIR (all missions × methods run into it so far)."""
+    files = sorted(Path(out_dir).glob(f"*/*/{RESULTS_FILE}"))
+    if not files:
+        raise CampaignError(f"{out_dir}: no {RESULTS_FILE} under <mission>/<method>/ (run first)")
+    return [r for f in files for r in read_results(f)]
+
+
+def summary_json(results: Sequence[RunResult], mission: str, method: str,
+                 confidence: float) -> dict[str, Any]:  # fmt: skip
+    """The CLI's --json object for one mission × method."""
+    from mission.metrics import mean_interval, success_rate
+
+    runs = [r for r in results if r.mission == mission and r.method == method]
+    n_sets = 1 + max(r.set_index for r in runs)
+    by_set = [[r for r in runs if r.set_index == s] for s in range(n_sets)]
+    upd = [mean_interval([r.updates for r in rs], confidence) for rs in by_set]
+    tim = [mean_interval([r.sim_time_s for r in rs], confidence) for rs in by_set]
+    return {
+        "mission": mission,
+        "method": method,
+        "sets": n_sets,
+        "trials": len({r.trial for r in runs}),
+        "updates_mean": [iv.mean for iv in upd],
+        "updates_ci95": [_none_if_nan(iv.half_width) for iv in upd],
+        "time_mean_s": [iv.mean for iv in tim],
+        "time_ci95_s": [_none_if_nan(iv.half_width) for iv in tim],
+        "success_rate": [success_rate([r.reached_goal for r in rs]) for rs in by_set],
+        "contacts_mean": [float(np.mean([r.contacts for r in rs])) for rs in by_set],
+    }
+
+
+def _none_if_nan(x: float) -> float | None:
+    return None if x != x else x
+
+
+def default_workers() -> int:
+    """Workers when the user does not say: the settings file's value, capped by the CPUs."""
+    return max(1, min(int(default_settings()["campaign"]["workers"]), os.cpu_count() or 1))

@@ -1,0 +1,347 @@
+"""The paper's tables from campaign results: DIR/report.md and one CSV per table.
+
+Every number is computed from the run results under DIR (results.jsonl of each mission ×
+method), never typed in. Runs that did not reach the goal count with the updates and time they
+used up to their limit (a censored value: the mean is then a lower bound of the true cost) and
+the success rate beside each mean says how many did.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mission.metrics import (
+    Interval,
+    convergence_speeds,
+    intervals_apart,
+    mean_interval,
+    success_rate,
+)
+from mission.runner import RunResult
+
+SET_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
+
+
+def set_name(index: int) -> str:
+    """Set 0 -> 'A' as in the paper (beyond Z: 'S27')."""
+    return SET_NAMES[index] if index < len(SET_NAMES) else f"S{index + 1}"
+
+
+@dataclass(frozen=True)
+class SetStats:
+    """One mission × method × set over all trials."""
+
+    updates: Interval
+    time_s: Interval
+    success: float
+    contacts: Interval
+    q_increased: dict[str, Interval]
+    q_decreased: dict[str, Interval]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """All sets of one mission × method."""
+
+    mission: str
+    method: str
+    trials: int
+    sets: list[SetStats]
+    speeds_of_mean: list[float | None]  # Table XIII on the mean updates per set
+    speeds_per_trial: list[Interval]  # Table XIII per trial, averaged where defined
+
+
+def _group(results: Iterable[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for r in results:
+        groups.setdefault((r.mission, r.method), []).append(r)
+    return groups
+
+
+def summarize(results: Sequence[RunResult], confidence: float = 0.95) -> list[Cell]:
+    """Aggregate runs into per-set statistics for every mission × method present."""
+    cells = []
+    for (mission, method), runs in _group(results).items():
+        n_sets = 1 + max(r.set_index for r in runs)
+        trials = sorted({r.trial for r in runs})
+        by_set = [[r for r in runs if r.set_index == s] for s in range(n_sets)]
+        agents = sorted({a for r in runs for a in r.q_changes})
+        sets = []
+        for rs in by_set:
+            sets.append(
+                SetStats(
+                    updates=mean_interval([r.updates for r in rs], confidence),
+                    time_s=mean_interval([r.sim_time_s for r in rs], confidence),
+                    success=success_rate([r.reached_goal for r in rs]),
+                    contacts=mean_interval([r.contacts for r in rs], confidence),
+                    q_increased={
+                        a: mean_interval([r.q_changes[a][0] for r in rs if a in r.q_changes])
+                        for a in agents
+                    },
+                    q_decreased={
+                        a: mean_interval([r.q_changes[a][1] for r in rs if a in r.q_changes])
+                        for a in agents
+                    },
+                )
+            )
+        per_trial: list[list[float]] = [[] for _ in range(n_sets)]
+        for t in trials:
+            seq = sorted((r for r in runs if r.trial == t), key=lambda r: r.set_index)
+            if len(seq) != n_sets:
+                continue
+            for k, mu in enumerate(convergence_speeds([r.updates for r in seq])):
+                if mu is not None:
+                    per_trial[k].append(mu)
+        cells.append(
+            Cell(
+                mission=mission,
+                method=method,
+                trials=len(trials),
+                sets=sets,
+                speeds_of_mean=convergence_speeds([s.updates.mean for s in sets]),
+                speeds_per_trial=[mean_interval(v, confidence) for v in per_trial],
+            )
+        )
+    return cells
+
+
+@dataclass(frozen=True)
+class TargetCheck:
+    """One target of the issue, checked against the data, with the numbers behind it."""
+
+    name: str
+    met: bool | None  # None: not enough data to judge
+    detail: str
+
+
+def check_learning_targets(cells: Sequence[Cell], targets: dict[str, Any]) -> list[TargetCheck]:
+    """The indoor learning targets: last set <= ratio x first, and below the baseline."""
+    mission = targets["learning_mission"]
+    baseline = targets["baseline_method"]
+    ratio_max = float(targets["last_over_first_max"])
+    min_trials = int(targets["min_trials"])
+    by_key = {(c.mission, c.method): c for c in cells}
+    humaq = by_key.get((mission, "humaq"))
+    checks: list[TargetCheck] = []
+    if humaq is None:
+        return [TargetCheck("learning", None, f"no `humaq` runs on `{mission}` in this report")]
+    first, last = humaq.sets[0].updates, humaq.sets[-1].updates
+    ratio = last.mean / first.mean if first.mean else math.nan
+    enough = humaq.trials >= min_trials
+    note = "" if enough else f" (only {humaq.trials} trials; the target asks for ≥ {min_trials})"
+    checks.append(
+        TargetCheck(
+            f"{mission}: humaq set {set_name(len(humaq.sets) - 1)} ≤ {ratio_max} × set A",
+            (ratio <= ratio_max) if enough else None,
+            f"set A {first.format()} updates, set {set_name(len(humaq.sets) - 1)} "
+            f"{last.format()}: ratio {ratio:.2f}{note}",
+        )
+    )
+    base = by_key.get((mission, baseline))
+    if base is None:
+        checks.append(TargetCheck(f"{mission}: humaq below {baseline}", None, "no baseline runs"))
+    else:
+        b_last = base.sets[-1].updates
+        apart = intervals_apart(last, b_last) and last.mean < b_last.mean
+        checks.append(
+            TargetCheck(
+                f"{mission}: humaq below `{baseline}` at the last set, 95% intervals apart",
+                apart if enough else None,
+                f"humaq {last.format()} vs {baseline} {b_last.format()}{note}",
+            )
+        )
+    return checks
+
+
+def _fmt_speed(mu: float | None) -> str:
+    return "–" if mu is None else f"{mu:.2f}"
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return [*lines, ""]
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def _ci(iv: Interval) -> float:
+    return iv.half_width
+
+
+def write_csvs(cells: Sequence[Cell], out_dir: Path) -> list[Path]:
+    """updates_time.csv (VII, X), q_changes.csv (VIII, IX, XI, XII), convergence.csv (XIII)."""
+    paths = [out_dir / n for n in ("updates_time.csv", "q_changes.csv", "convergence.csv")]
+    _write_csv(
+        paths[0],
+        ["mission", "method", "set", "trials", "updates_mean", "updates_ci95", "time_mean_s",
+         "time_ci95_s", "success_rate", "contacts_mean"],
+        (
+            [c.mission, c.method, set_name(k), s.updates.n, s.updates.mean, _ci(s.updates),
+             s.time_s.mean, _ci(s.time_s), s.success, s.contacts.mean]
+            for c in cells
+            for k, s in enumerate(c.sets)
+        ),
+    )  # fmt: skip
+    _write_csv(
+        paths[1],
+        ["mission", "method", "agent", "set", "increased_mean", "increased_ci95",
+         "decreased_mean", "decreased_ci95"],
+        (
+            [c.mission, c.method, a, set_name(k), s.q_increased[a].mean, _ci(s.q_increased[a]),
+             s.q_decreased[a].mean, _ci(s.q_decreased[a])]
+            for c in cells
+            for k, s in enumerate(c.sets)
+            for a in s.q_increased
+        ),
+    )  # fmt: skip
+    _write_csv(
+        paths[2],
+        ["mission", "method", "set", "mu_of_mean_updates", "mu_per_trial_mean",
+         "mu_per_trial_ci95", "mu_trials_defined"],
+        (
+            [c.mission, c.method, set_name(k), "" if mu is None else mu,
+             c.speeds_per_trial[k].mean, _ci(c.speeds_per_trial[k]), c.speeds_per_trial[k].n]
+            for c in cells
+            for k, mu in enumerate(c.speeds_of_mean)
+        ),
+    )  # fmt: skip
+    return paths
+
+
+def _updates_section(cells: Sequence[Cell]) -> list[str]:
+    lines = ["## Updates and time to goal per set (Tables VII, X)", ""]
+    for c in cells:
+        names = [set_name(k) for k in range(len(c.sets))]
+        lines += [f"### {c.mission} — {c.method} ({c.trials} trials)", ""]
+        lines += _md_table(
+            ["", *(f"Set {n}" for n in names)],
+            [
+                ["Updates", *(s.updates.format() for s in c.sets)],
+                ["Time (s)", *(s.time_s.format(0) for s in c.sets)],
+                ["Reached goal", *(f"{100 * s.success:.0f}%" for s in c.sets)],
+                ["Contacts", *(s.contacts.format() for s in c.sets)],
+            ],
+        )
+    return lines
+
+
+def _q_section(cells: Sequence[Cell]) -> list[str]:
+    lines = [
+        "## Q entries changed vs the initial table, per agent (Tables VIII, IX, XI, XII)",
+        "",
+        "Cumulative: set k's final table compared with set A's initial table, as in the paper.",
+        "",
+    ]
+    for c in cells:
+        agents = list(c.sets[0].q_increased)
+        if not agents:
+            continue
+        for a in agents:
+            lines += [f"### {c.mission} — {c.method} — agent `{a}`", ""]
+            lines += _md_table(
+                ["", *(f"Set {set_name(k)}" for k in range(len(c.sets)))],
+                [
+                    ["Value increased", *(s.q_increased[a].format() for s in c.sets)],
+                    ["Value decreased", *(s.q_decreased[a].format() for s in c.sets)],
+                ],
+            )
+    return lines
+
+
+def _convergence_section(cells: Sequence[Cell]) -> list[str]:
+    lines = [
+        "## Speed of convergence μ_k = |a_{k+1} − L| / |a_k − L| (Table XIII)",
+        "",
+        "On the mean updates per set (L = the best set's mean), and averaged over the trials "
+        "where it is defined ('–': no next set, or a_k = L).",
+        "",
+    ]
+    n = max(len(c.sets) for c in cells)
+    rows = []
+    for c in cells:
+        rows.append([f"{c.mission} — {c.method} (of mean)", *map(_fmt_speed, c.speeds_of_mean)])
+        rows.append(
+            [f"{c.mission} — {c.method} (per trial)", *(iv.format(2) for iv in c.speeds_per_trial)]
+        )
+    return lines + _md_table(["", *(f"Set {set_name(k)}" for k in range(n))], rows)
+
+
+def _methods_section(cells: Sequence[Cell]) -> list[str]:
+    lines = ["## Method comparison", ""]
+    rows = []
+    for c in sorted(cells, key=lambda c: (c.mission, c.method)):
+        first, last = c.sets[0], c.sets[-1]
+        ratio = last.updates.mean / first.updates.mean if first.updates.mean else math.nan
+        rows.append(
+            [c.mission, c.method, str(c.trials), first.updates.format(), last.updates.format(),
+             f"{ratio:.2f}", last.time_s.format(0), f"{100 * last.success:.0f}%",
+             last.contacts.format()]
+        )  # fmt: skip
+    header = ["mission", "method", "trials", "updates A", "updates last", "last/A",
+              "time last (s)", "reached goal (last)", "contacts (last)"]  # fmt: skip
+    return lines + _md_table(header, rows)
+
+
+def _targets_section(checks: Sequence[TargetCheck]) -> list[str]:
+    lines = ["## Targets", ""]
+    for chk in checks:
+        verdict = {True: "MET", False: "FALLS SHORT", None: "NOT JUDGED"}[chk.met]
+        lines.append(f"- **{verdict}** — {chk.name}: {chk.detail}")
+    return [*lines, ""]
+
+
+def _shortfalls(cells: Sequence[Cell]) -> list[str]:
+    """Plain statements of where a method or environment does not show learning."""
+    notes = []
+    for c in cells:
+        first, last = c.sets[0], c.sets[-1]
+        if last.success < 1.0:
+            notes.append(
+                f"- {c.mission} / {c.method}: only {100 * last.success:.0f}% of the last set's "
+                "runs reached the goal (failed runs count at their limit)."
+            )
+        if len(c.sets) > 1 and not (last.updates.mean < first.updates.mean):
+            notes.append(
+                f"- {c.mission} / {c.method}: no improvement from set A to the last set "
+                f"({first.updates.format()} → {last.updates.format()} updates)."
+            )
+    return ["## Where it falls short", "", *(notes or ["- nothing flagged."]), ""]
+
+
+def render_report(
+    cells: Sequence[Cell],
+    checks: Sequence[TargetCheck],
+    settings_lines: Sequence[str],
+    plots: Sequence[Path],
+    out_dir: Path,
+) -> str:
+    """The whole report.md text."""
+    lines = ["# HuMAQ campaign report", ""]
+    lines += [
+        "Mean ± 95% t-interval half-width over trials. Success is judged by ground truth "
+        "(distance to the lamp ≤ the mission's goal radius).",
+        "",
+    ]
+    lines += _targets_section(checks)
+    lines += _methods_section(cells)
+    lines += _updates_section(cells)
+    lines += _q_section(cells)
+    lines += _convergence_section(cells)
+    lines += _shortfalls(cells)
+    lines += ["## Settings", "", *settings_lines, ""]
+    if plots:
+        lines += ["## Plots", ""]
+        lines += [f"![{p.stem}]({p.relative_to(out_dir)})" for p in plots]
+        lines.append("")
+    return "\n".join(lines)
