@@ -23,6 +23,7 @@ from companion.record import RunRecord, load_policy, save_policy
 from companion.sensors import Sensors
 from companion.vehicle import (
     CommandFailed,
+    ConnectError,
     ControlLost,
     PreflightError,
     Vehicle,
@@ -41,6 +42,7 @@ LINK_LOST = "link_lost"
 INTERRUPTED = "interrupted"
 WATCHDOG = "watchdog"
 PREFLIGHT = "preflight_failed"
+CONNECT_FAILED = "connect_failed"
 ERROR = "error"
 
 
@@ -343,6 +345,9 @@ def run_mission(
             run.start()
         except PreflightError as exc:
             reason, detail = PREFLIGHT, str(exc)
+            raise _Done from None
+        except (ConnectError, LinkLost) as exc:
+            reason, detail = CONNECT_FAILED, str(exc)
             raise _Done from None
         while True:
             try:

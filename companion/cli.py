@@ -1,0 +1,212 @@
+"""`humaq companion`: one HuMAQ run against a vehicle (real rover, ArduPilot SITL, or ours).
+
+Exit codes:
+  0  the run completed: goal reached, update limit, or Hunger shut down
+  1  the run ended abnormally: loss of control, link lost, watchdog, vehicle error
+  2  bad input: arguments, configuration file, Q-table file
+  3  no usable vehicle: cannot connect, or preflight failed (the message says what to fix)
+  130 interrupted (SIGINT/SIGTERM); tables are saved and the vehicle left in HOLD
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.config import CompanionConfig, ConfigError, load_config, with_overrides
+from companion.controller import (
+    CONNECT_FAILED,
+    GOAL,
+    HUNGER,
+    INTERRUPTED,
+    PREFLIGHT,
+    UPDATE_LIMIT,
+    RunSummary,
+    run_mission,
+)
+from companion.humaq.config import HumaqConfigError, load_humaq_config
+from companion.humaq.learner import HuMAQ, PolicyStateError, describe_update
+from companion.humaq.qtables import QTableError
+from companion.humaq.types import Observation, UpdateRecord
+from companion.link import Identity, Link, LinkError, Signing, load_signing_key, open_link
+
+EXIT_OK, EXIT_ABNORMAL, EXIT_BAD_INPUT, EXIT_NO_VEHICLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+DEFAULT_QTABLES = "qtables.npz"
+DEFAULT_RUNS = "runs"
+
+
+def identity_of(cfg: CompanionConfig) -> Identity:
+    i = cfg.identity
+    return Identity(i.sysid, i.compid, i.autopilot_sysid, i.autopilot_compid)
+
+
+def signing_of(cfg: CompanionConfig) -> Signing | None:
+    s = cfg.link.signing
+    key = load_signing_key(s.key_file or None, s.key_env or None)
+    return None if key is None else Signing(key, s.reject_unsigned, s.link_id)
+
+
+def link_opener(cfg: CompanionConfig, url: str) -> Callable[[], Link]:
+    """A function that (re)opens the configured link; used at start and after link loss."""
+    identity, signing = identity_of(cfg), signing_of(cfg)
+    return lambda: open_link(
+        url, identity, signing=signing, connect_timeout_s=cfg.link.connect_timeout_s
+    )
+
+
+def format_update(rec: UpdateRecord, obs: Observation) -> str:
+    """One readable line per update: the sweep that closed it, then the core's description."""
+    s = obs.sweep
+    light = " ".join(f"{x:4.0f}" for x in s.light)
+    rng = " ".join(f"{x:3.0f}" for x in s.range_cm)
+    batt = "?" if obs.battery_v is None else f"{obs.battery_v:.2f}V"
+    return (
+        f"t={s.time_s:7.1f}s hdg={s.heading_deg:5.1f} batt={batt} light[{light}] "
+        f"range[{rng}] | {describe_update(rec)}"
+    )
+
+
+def exit_code(summary: RunSummary) -> int:
+    if summary.end_reason in (GOAL, UPDATE_LIMIT, HUNGER):
+        return EXIT_OK
+    if summary.end_reason == INTERRUPTED:
+        return EXIT_INTERRUPTED
+    if summary.end_reason in (PREFLIGHT, CONNECT_FAILED):
+        return EXIT_NO_VEHICLE
+    return EXIT_ABNORMAL
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[Callable[[], bool]]:
+    """SIGINT/SIGTERM set a flag the controller checks, so the run ends cleanly."""
+    flag = {"stop": False}
+
+    def handler(signum: int, _frame: Any) -> None:
+        flag["stop"] = True
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield lambda: flag["stop"]
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def default_run_dir(root: str | Path = DEFAULT_RUNS) -> Path:
+    return Path(root) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+
+
+def run_once(
+    cfg: CompanionConfig,
+    url: str,
+    qtables: Path | None,
+    run_dir: Path,
+    *,
+    json_out: bool,
+    print_fn: Callable[[str], None] = print,
+) -> int:
+    """Build the link and the HuMAQ policy, run, print the summary; shared with `humaq demo`."""
+    try:
+        policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
+        opener = link_opener(cfg, url)
+    except (HumaqConfigError, LinkError) as exc:
+        print(f"humaq companion: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        link = opener()
+    except LinkError as exc:
+        print(f"humaq companion: {exc}", file=sys.stderr)
+        return EXIT_NO_VEHICLE
+
+    def on_update(rec: UpdateRecord, obs: Observation) -> None:
+        print_fn(format_update(rec, obs))
+
+    try:
+        with stop_on_signals() as stop:
+            summary = run_mission(
+                link,
+                cfg,
+                policy,
+                run_dir,
+                qtables_path=qtables,
+                on_update=on_update,
+                on_event=lambda text: print_fn(f"-- {text}"),
+                stop_requested=stop,
+                link_factory=opener,
+                connect_url=url,
+            )
+    except (QTableError, PolicyStateError) as exc:
+        print(f"humaq companion: Q-table file: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        link.close()
+    code = exit_code(summary)
+    print_fn(
+        f"run ended: {summary.end_reason}{' (' + summary.detail + ')' if summary.detail else ''}; "
+        f"goal {'reached' if summary.reached_goal else 'not reached'} after {summary.updates} "
+        f"updates, {summary.sim_time_s:.1f} s vehicle time, {summary.wall_time_s:.1f} s wall; "
+        f"run record: {summary.run_dir}"
+    )
+    if code != EXIT_OK and summary.detail:
+        print(f"humaq companion: {summary.end_reason}: {summary.detail}", file=sys.stderr)
+    if json_out:
+        print(json.dumps(summary.to_json()), flush=True)
+    return code
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="humaq companion",
+        description="One HuMAQ run: sweep, learn, steer an ArduPilot Rover in GUIDED.",
+        epilog=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--connect", metavar="URL", help="tcp:HOST:PORT, udpin:, udpout:, DEV,BAUD")
+    p.add_argument("--config", metavar="FILE", help="TOML overlaying companion/defaults.toml")
+    p.add_argument(
+        "--qtables",
+        metavar="FILE",
+        default=DEFAULT_QTABLES,
+        help=f"Q-table file carried between runs (default {DEFAULT_QTABLES})",
+    )
+    p.add_argument("--run-dir", metavar="DIR", help="run record (default runs/<UTC time>)")
+    p.add_argument("--max-updates", type=int, metavar="N", help="end after N updates")
+    p.add_argument("--seed", type=int, metavar="N", help="seed of all randomness")
+    p.add_argument("--goal-threshold", type=float, metavar="X", help="light reading = goal")
+    p.add_argument("--json", action="store_true", help="last stdout line: JSON summary")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    overrides: dict[str, Any] = {}
+    if args.max_updates is not None:
+        overrides.setdefault("run", {})["max_updates"] = args.max_updates
+    if args.seed is not None:
+        overrides.setdefault("run", {})["seed"] = args.seed
+    if args.goal_threshold is not None:
+        overrides["goal"] = {"light_threshold": args.goal_threshold}
+    try:
+        cfg = load_config(args.config)
+        if overrides:
+            cfg = with_overrides(cfg, overrides)
+    except ConfigError as exc:
+        print(f"humaq companion: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    url = args.connect or cfg.link.url
+    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir()
+    qtables = Path(args.qtables) if args.qtables else None
+    return run_once(cfg, url, qtables, run_dir, json_out=args.json)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
