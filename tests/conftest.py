@@ -1,0 +1,108 @@
+"""Shared fixtures: real simulator subprocesses on 127.0.0.1, always stopped.
+
+`sitl_server(mission=..., speedup=..., seed=..., extra_args=[...])` starts
+`python -m sitl --listen tcp:127.0.0.1:0 ...`, waits for its one "listening" line
+(docs/interfaces.md §2) and returns a `SitlServer` with `.url` and `.port`. Every process a
+test starts is killed at teardown, also when the test fails.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import selectors
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LISTENING = re.compile(r"^humaq-sitl listening (tcp:(\S+):(\d+)) mission=(\S+) speedup=(\S+)")
+START_TIMEOUT_S = 60.0  # generous: two cores shared by several test runs
+
+
+@dataclass
+class SitlServer:
+    """A running `python -m sitl` subprocess."""
+
+    proc: subprocess.Popen
+    url: str
+    host: str
+    port: int
+    mission: str
+    args: list[str] = field(default_factory=list)
+
+    def stop(self) -> int | None:
+        """SIGTERM, then SIGKILL if it does not exit; returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        for stream in (self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                stream.close()
+        return self.proc.returncode
+
+
+def start_sitl(
+    mission: str = "indoor",
+    speedup: float = 10.0,
+    seed: int = 1,
+    extra_args: list[str] | None = None,
+) -> SitlServer:
+    """Start the simulator on a free port and wait for its listening line."""
+    args = [
+        sys.executable, "-m", "sitl", "--listen", "tcp:127.0.0.1:0", "--mission", mission,
+        "--speedup", str(speedup), "--seed", str(seed), *(extra_args or []),
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    try:
+        while time.monotonic() < deadline:
+            if not sel.select(timeout=0.5):
+                if proc.poll() is not None:
+                    break
+                continue
+            line = proc.stdout.readline()
+            if not line:
+                break
+            m = LISTENING.match(line.strip())
+            if m:
+                return SitlServer(proc, m.group(1), m.group(2), int(m.group(3)), m.group(4), args)
+        err = proc.stderr.read() if proc.poll() is not None else ""
+        raise RuntimeError(f"simulator did not report listening: {' '.join(args)}\n{err}")
+    except BaseException:
+        SitlServer(proc, "", "", 0, mission).stop()
+        raise
+    finally:
+        sel.close()
+
+
+@pytest.fixture
+def sitl_server() -> Iterator[Callable[..., SitlServer]]:
+    """Factory fixture: `server = sitl_server(mission="indoor", speedup=10)`; all stopped."""
+    started: list[SitlServer] = []
+
+    def factory(**kw) -> SitlServer:
+        server = start_sitl(**kw)
+        started.append(server)
+        return server
+
+    try:
+        yield factory
+    finally:
+        for server in started:
+            server.stop()
