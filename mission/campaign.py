@@ -19,7 +19,7 @@ import sys
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from multiprocessing import get_context
 from pathlib import Path
@@ -102,21 +102,22 @@ class TrialSpec:
 
 
 def run_trial(spec: TrialSpec) -> list[RunResult]:
-    """All sets of one trial, in order, carrying the policy state over when the method does."""
-    from mission.methods import build_policy, policy_tables
-    from mission.metrics import q_change
-    from mission.report import set_name
+    """All sets of one trial, in order, carrying the policy state over when the method does.
+
+    Q changes are counted against the tables the policy was created with: set A's initial
+    tables for a carried-over method (the paper's cumulative Tables VIII-XII), the set's own
+    for a method that starts fresh every set."""
+    from mission.methods import build_policy, q_pairs
+    from mission.metrics import q_change, set_name
     from mission.runner import run_once
 
     carry = bool(spec.method_settings.get("carry_over", True))
     results: list[RunResult] = []
     policy = None
-    initial: dict[str, np.ndarray] = {}
     for s in range(spec.sets):
         policy_seed = derived_seed(spec.campaign_seed, spec.trial, 0 if carry else s, POLICY_STREAM)
         if policy is None or not carry:
             policy = build_policy(spec.method, spec.method_settings, policy_seed)
-            initial = {k: v.copy() for k, v in policy_tables(policy).items()}
         run_dir = Path(spec.out_dir) / f"trial-{spec.trial:03d}" / f"set-{set_name(s)}"
         result = run_once(
             mission=spec.mission,
@@ -129,20 +130,12 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
             trial=spec.trial,
             settings=spec.runner_settings,
         )
-        final = policy_tables(policy)
         changes = {
-            agent: q_change(initial[agent], table, spec.q_change_tolerance)
-            for agent, table in final.items()
-            if agent in initial
+            agent: q_change(before, now, spec.q_change_tolerance)
+            for agent, (before, now) in q_pairs(policy).items()
         }
-        results.append(
-            RunResult(
-                **{
-                    **result.to_json(),
-                    "q_changes": {a: (c.increased, c.decreased) for a, c in changes.items()},
-                }
-            )
-        )
+        q = {agent: (c.increased, c.decreased) for agent, c in changes.items()}
+        results.append(replace(result, q_changes=q))
     return results
 
 

@@ -10,10 +10,14 @@ tolerance, with no series truncation or table lookup.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mission.runner import RunResult
 
 _BISECTION_STEPS = 200  # halves the bracket 200 times: far below float resolution
 
@@ -152,3 +156,91 @@ def q_change(initial: np.ndarray, final: np.ndarray, tolerance: float = 0.0) -> 
 def success_rate(flags: Sequence[bool]) -> float:
     """Fraction of runs that reached the goal (NaN for no runs)."""
     return float(np.mean(np.asarray(flags, dtype=bool))) if len(flags) else math.nan
+
+
+# --- aggregation of campaign runs into the paper's per-set measures -------------------
+
+SET_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
+
+
+def set_name(index: int) -> str:
+    """Set 0 -> 'A' as in the paper (beyond Z: 'S27')."""
+    return SET_NAMES[index] if index < len(SET_NAMES) else f"S{index + 1}"
+
+
+@dataclass(frozen=True)
+class SetStats:
+    """One mission × method × set over all trials."""
+
+    updates: Interval
+    time_s: Interval
+    success: float
+    contacts: Interval
+    q_increased: dict[str, Interval]
+    q_decreased: dict[str, Interval]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """All sets of one mission × method."""
+
+    mission: str
+    method: str
+    trials: int
+    sets: list[SetStats]
+    speeds_of_mean: list[float | None]  # Table XIII on the mean updates per set
+    speeds_per_trial: list[Interval]  # Table XIII per trial, averaged where defined
+
+
+def _group(results: Iterable[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for r in results:
+        groups.setdefault((r.mission, r.method), []).append(r)
+    return groups
+
+
+def summarize(results: Sequence[RunResult], confidence: float = 0.95) -> list[Cell]:
+    """Aggregate runs into per-set statistics for every mission × method present."""
+    cells = []
+    for (mission, method), runs in _group(results).items():
+        n_sets = 1 + max(r.set_index for r in runs)
+        trials = sorted({r.trial for r in runs})
+        by_set = [[r for r in runs if r.set_index == s] for s in range(n_sets)]
+        agents = sorted({a for r in runs for a in r.q_changes})
+        sets = []
+        for rs in by_set:
+            sets.append(
+                SetStats(
+                    updates=mean_interval([r.updates for r in rs], confidence),
+                    time_s=mean_interval([r.sim_time_s for r in rs], confidence),
+                    success=success_rate([r.reached_goal for r in rs]),
+                    contacts=mean_interval([r.contacts for r in rs], confidence),
+                    q_increased={
+                        a: mean_interval([r.q_changes[a][0] for r in rs if a in r.q_changes])
+                        for a in agents
+                    },
+                    q_decreased={
+                        a: mean_interval([r.q_changes[a][1] for r in rs if a in r.q_changes])
+                        for a in agents
+                    },
+                )
+            )
+        per_trial: list[list[float]] = [[] for _ in range(n_sets)]
+        for t in trials:
+            seq = sorted((r for r in runs if r.trial == t), key=lambda r: r.set_index)
+            if len(seq) != n_sets:
+                continue
+            for k, mu in enumerate(convergence_speeds([r.updates for r in seq])):
+                if mu is not None:
+                    per_trial[k].append(mu)
+        cells.append(
+            Cell(
+                mission=mission,
+                method=method,
+                trials=len(trials),
+                sets=sets,
+                speeds_of_mean=convergence_speeds([s.updates.mean for s in sets]),
+                speeds_per_trial=[mean_interval(v, confidence) for v in per_trial],
+            )
+        )
+    return cells

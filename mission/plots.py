@@ -18,7 +18,7 @@ matplotlib.use("Agg")  # headless: campaigns run on servers and in CI
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mission.report import Cell, set_name
+from mission.metrics import Cell, set_name
 
 DPI = 110  # readable in a markdown viewer, small files
 

@@ -15,99 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mission.metrics import (
-    Interval,
-    convergence_speeds,
-    intervals_apart,
-    mean_interval,
-    success_rate,
-)
+from mission.metrics import Cell, Interval, intervals_apart, set_name, summarize
+from mission.plots import all_plots
 from mission.runner import RunResult
-
-SET_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
-
-
-def set_name(index: int) -> str:
-    """Set 0 -> 'A' as in the paper (beyond Z: 'S27')."""
-    return SET_NAMES[index] if index < len(SET_NAMES) else f"S{index + 1}"
-
-
-@dataclass(frozen=True)
-class SetStats:
-    """One mission × method × set over all trials."""
-
-    updates: Interval
-    time_s: Interval
-    success: float
-    contacts: Interval
-    q_increased: dict[str, Interval]
-    q_decreased: dict[str, Interval]
-
-
-@dataclass(frozen=True)
-class Cell:
-    """All sets of one mission × method."""
-
-    mission: str
-    method: str
-    trials: int
-    sets: list[SetStats]
-    speeds_of_mean: list[float | None]  # Table XIII on the mean updates per set
-    speeds_per_trial: list[Interval]  # Table XIII per trial, averaged where defined
-
-
-def _group(results: Iterable[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
-    groups: dict[tuple[str, str], list[RunResult]] = {}
-    for r in results:
-        groups.setdefault((r.mission, r.method), []).append(r)
-    return groups
-
-
-def summarize(results: Sequence[RunResult], confidence: float = 0.95) -> list[Cell]:
-    """Aggregate runs into per-set statistics for every mission × method present."""
-    cells = []
-    for (mission, method), runs in _group(results).items():
-        n_sets = 1 + max(r.set_index for r in runs)
-        trials = sorted({r.trial for r in runs})
-        by_set = [[r for r in runs if r.set_index == s] for s in range(n_sets)]
-        agents = sorted({a for r in runs for a in r.q_changes})
-        sets = []
-        for rs in by_set:
-            sets.append(
-                SetStats(
-                    updates=mean_interval([r.updates for r in rs], confidence),
-                    time_s=mean_interval([r.sim_time_s for r in rs], confidence),
-                    success=success_rate([r.reached_goal for r in rs]),
-                    contacts=mean_interval([r.contacts for r in rs], confidence),
-                    q_increased={
-                        a: mean_interval([r.q_changes[a][0] for r in rs if a in r.q_changes])
-                        for a in agents
-                    },
-                    q_decreased={
-                        a: mean_interval([r.q_changes[a][1] for r in rs if a in r.q_changes])
-                        for a in agents
-                    },
-                )
-            )
-        per_trial: list[list[float]] = [[] for _ in range(n_sets)]
-        for t in trials:
-            seq = sorted((r for r in runs if r.trial == t), key=lambda r: r.set_index)
-            if len(seq) != n_sets:
-                continue
-            for k, mu in enumerate(convergence_speeds([r.updates for r in seq])):
-                if mu is not None:
-                    per_trial[k].append(mu)
-        cells.append(
-            Cell(
-                mission=mission,
-                method=method,
-                trials=len(trials),
-                sets=sets,
-                speeds_of_mean=convergence_speeds([s.updates.mean for s in sets]),
-                speeds_per_trial=[mean_interval(v, confidence) for v in per_trial],
-            )
-        )
-    return cells
 
 
 @dataclass(frozen=True)
@@ -345,3 +255,51 @@ def render_report(
         lines += [f"![{p.stem}]({p.relative_to(out_dir)})" for p in plots]
         lines.append("")
     return "\n".join(lines)
+
+
+def _settings_lines(settings: dict[str, Any], methods: Sequence[str]) -> list[str]:
+    """Which settings are the learning core's defaults and which the campaign changed."""
+    from companion.humaq.config import default_config_dict
+
+    core = default_config_dict()
+    lr, ex = core["learning"], core["exploration"]
+    lines = [
+        "Learning core defaults (companion/humaq/defaults.toml, the core engineer's): "
+        f"gamma {lr['gamma']}, beta {lr['beta_initial']}/(1 + {lr['beta_decay']}·n) ≥ "
+        f"{lr['beta_min']}, initial Q ~ U[{lr['init_low']}, {lr['init_high']}), "
+        f"{ex['strategy']} epsilon {ex['epsilon_initial']} × {ex['epsilon_decay']}^run ≥ "
+        f"{ex['epsilon_min']}, weights {core['weights']}.",
+        "",
+        "Campaign settings (mission/defaults.toml) per method — `humaq` overrides are laid on "
+        "the core defaults above:",
+        "",
+    ]
+    for name in methods:
+        m = settings["methods"].get(name, {})
+        over = m.get("humaq") or {}
+        own = {k: v for k, v in m.items() if k not in ("humaq", "carry_over")}
+        lines.append(
+            f"- `{name}`: carry_over={m.get('carry_over')}; core overrides "
+            f"{over if over else 'none'}; own parameters {own if own else 'none'}"
+        )
+    return lines
+
+
+def build_report(
+    out_dir: Path, results: Sequence[RunResult], settings: dict[str, Any], plots: bool = True
+) -> Path:
+    """Write DIR/report.md, the CSVs and (optionally) the PNG plots; return report.md."""
+    out_dir = Path(out_dir)
+    confidence = float(settings["campaign"]["confidence"])
+    order = {m: i for i, m in enumerate(settings["campaign"]["all_methods"])}
+    cells = sorted(
+        summarize(results, confidence), key=lambda c: (c.mission, order.get(c.method, 99))
+    )
+    checks = check_learning_targets(cells, settings["targets"])
+    write_csvs(cells, out_dir)
+    figures = all_plots(cells, out_dir) if plots else []
+    methods = sorted({c.method for c in cells}, key=lambda m: order.get(m, 99))
+    text = render_report(cells, checks, _settings_lines(settings, methods), figures, out_dir)
+    path = out_dir / "report.md"
+    path.write_text(text, encoding="utf-8")
+    return path

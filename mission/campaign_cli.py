@@ -1,0 +1,146 @@
+"""`humaq campaign`: gradual-learning campaigns and the paper-style report.
+
+    humaq campaign --mission indoor --sets 5 --trials 20 --method humaq,fresh --out DIR
+    humaq campaign --all --trials 20 --out DIR          # six environments × every method
+    humaq campaign --report-only --out DIR              # rebuild DIR/report.md from DIR
+
+Every run's record lands under DIR/<mission>/<method>/trial-NNN/set-X/, the per-run results
+in DIR/<mission>/<method>/results.jsonl, and the report (tables, CSVs, plots) is rebuilt from
+everything under DIR after each campaign. With --json the last stdout line is one JSON
+object: the summary of the first mission × method, plus `campaigns` (all of them) and
+`report` (the report's path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from mission.campaign import (
+    CampaignError,
+    CampaignPlan,
+    load_campaign_results,
+    load_settings,
+    run_campaign,
+    summary_json,
+)
+
+
+def _parser(defaults: dict[str, Any]) -> argparse.ArgumentParser:
+    c = defaults["campaign"]
+    p = argparse.ArgumentParser(
+        prog="humaq campaign",
+        description="Sets A-E (tables carried over) x N seeded trials x methods, with the "
+        "paper's tables and plots in DIR/report.md.",
+    )
+    p.add_argument("--mission", help="embedded mission name(s) or file(s), comma-separated")
+    p.add_argument(
+        "--all",
+        action="store_true",
+        help="the paper's six environments (campaign.all_missions); --method defaults to all",
+    )
+    p.add_argument(
+        "--method",
+        default=None,
+        help="method(s), comma-separated, or 'all' (default humaq; all with --all)",
+    )
+    p.add_argument("--sets", type=int, default=c["sets"], help=f"default {c['sets']}")
+    p.add_argument("--trials", type=int, default=c["trials"], help=f"default {c['trials']}")
+    p.add_argument("--seed", type=int, default=c["seed"], help=f"campaign seed ({c['seed']})")
+    p.add_argument("--out", type=Path, required=True, help="campaign directory DIR")
+    p.add_argument("--workers", type=int, default=c["workers"], help="local worker processes")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start local)")
+    p.add_argument("--config", type=Path, help="TOML overriding mission/defaults.toml")
+    p.add_argument("--report-only", action="store_true", help="rebuild the report from DIR")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _split(value: str, every: list[str]) -> tuple[str, ...]:
+    if value.strip() == "all":
+        return tuple(every)
+    items = tuple(v.strip() for v in value.split(",") if v.strip())
+    return items
+
+
+def _plan(args: argparse.Namespace, settings: dict[str, Any]) -> CampaignPlan:
+    c = settings["campaign"]
+    if args.all:
+        missions = tuple(c["all_missions"])
+        if args.mission:
+            raise CampaignError("--all and --mission: give one or the other")
+    elif args.mission:
+        missions = _split(args.mission, list(c["all_missions"]))
+    else:
+        raise CampaignError("--mission NAME (or --all) is required unless --report-only")
+    method_arg = args.method or ("all" if args.all else "humaq")
+    methods = _split(method_arg, list(c["all_methods"]))
+    if not methods:
+        raise CampaignError(
+            f"--method: expected a method name, a comma list or 'all', got {method_arg!r}"
+        )
+    return CampaignPlan(
+        missions=missions,
+        methods=methods,
+        sets=args.sets,
+        trials=args.trials,
+        seed=args.seed,
+        out_dir=args.out,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        settings=settings,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `humaq campaign`; 0 on success, 2 for bad input."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        pre = argparse.ArgumentParser(add_help=False)
+        pre.add_argument("--config", type=Path, default=None)
+        settings = load_settings(pre.parse_known_args(argv)[0].config)
+    except CampaignError as exc:
+        print(f"humaq campaign: {exc}", file=sys.stderr)
+        return 2
+    args = _parser(settings).parse_args(argv)
+    from mission.report import build_report  # matplotlib: only once arguments are good
+
+    try:
+        t0 = time.perf_counter()
+        if args.report_only:
+            results = load_campaign_results(args.out)
+            pairs = sorted({(r.mission, r.method) for r in results})
+        else:
+            plan = _plan(args, settings)
+            results = run_campaign(plan, progress=not args.quiet)
+            pairs = [(m, k) for m in {r.mission: 0 for r in results} for k in plan.methods]
+            results = load_campaign_results(args.out)  # the report covers all of DIR
+        report = build_report(args.out, results, settings, plots=not args.no_plots)
+    except CampaignError as exc:
+        print(f"humaq campaign: {exc}", file=sys.stderr)
+        return 2
+    confidence = float(settings["campaign"]["confidence"])
+    summaries = [summary_json(results, m, k, confidence) for m, k in pairs]
+    for s in summaries:
+        print(
+            f"{s['mission']}/{s['method']}: {s['trials']} trials, updates per set "
+            + ", ".join(f"{u:.1f}" for u in s["updates_mean"])
+            + f"; success at last set {100 * s['success_rate'][-1]:.0f}%"
+        )
+    print(f"report: {report} ({time.perf_counter() - t0:.1f} s)")
+    if args.json:
+        out = {**summaries[0], "campaigns": summaries, "report": str(report)}
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
