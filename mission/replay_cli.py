@@ -1,0 +1,155 @@
+"""`humaq replay RUN_DIR|TLOG`: what happened in a recorded run, and why.
+
+Re-runs the companion's controller and HuMAQ core on the recorded messages and prints each
+update (sweep, states, decision, rewards), the end of the run and what the log held.
+
+  --verify          check the replayed commands against the logged ones and the final tables
+                    against qtables_final.npz (exit code 1 on any mismatch)
+  --qtables FILE    with a run directory: evaluate these tables on the recorded sweeps
+                    (what-if); with a bare tlog: the run's initial tables
+  --config FILE     with a run directory: settings laid over the recorded ones (what-if);
+                    with a bare tlog: the run's configuration
+  --plot DIR        trajectory.png, sweeps.png, q_changes.png
+  --mission NAME    draw the mission's lamp and obstacles (default: run.json's "mission")
+  --json            last stdout line: a JSON object (messages, updates, mismatches,
+                    skipped_bytes, messages_per_s, ...)
+
+Exit codes: 0 replayed (and verified), 1 verification found mismatches, 2 bad input.
+Nothing is written except the plots: the run directory and tables are only read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from companion.humaq import describe_update
+from mission.replay import ReplayError, ReplayResult, replay_path
+from mission.replay_settings import ReplaySettingsError, load_settings
+from mission.replay_telemetry import summary_lines
+
+if TYPE_CHECKING:
+    from sitl.missions import Mission
+
+EXIT_OK = 0
+EXIT_MISMATCH = 1
+EXIT_BAD_INPUT = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="humaq replay",
+        description="Mission log replay and verification of a recorded HuMAQ run.",
+        epilog=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("source", metavar="RUN_DIR|TLOG", help="a run directory or a tlog file")
+    p.add_argument("--qtables", type=Path, metavar="FILE")
+    p.add_argument("--config", type=Path, metavar="FILE")
+    p.add_argument("--verify", action="store_true")
+    p.add_argument("--plot", type=Path, metavar="DIR")
+    p.add_argument("--mission", metavar="NAME|FILE")
+    p.add_argument("--settings", type=Path, metavar="FILE", help="replay settings TOML")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no per-update lines")
+    return p
+
+
+def report_lines(result: ReplayResult, *, per_update: bool, max_mismatches: int) -> list[str]:
+    """The readable report."""
+    lines = [f"replay of {result.source} ({result.mode})"]
+    lines += [f"  {line}" for line in summary_lines(result.telemetry)]
+    if result.damage:
+        lines.append(f"  damaged log: {result.skipped_bytes} bytes skipped")
+        lines += [f"    at offset {d.offset}: {d.length} bytes ({d.reason})" for d in result.damage]
+    if per_update:
+        lines += [f"  {describe_update(s.record)}" for s in result.steps]
+    if result.summary is not None:
+        s = result.summary
+        lines.append(
+            f"  replayed: {result.updates} updates, ended {s.end_reason}"
+            + (f" ({s.detail})" if s.detail else "")
+            + f"; recorded end: {result.recorded_end_reason or 'unknown'}"
+        )
+    if result.mode == "verify":
+        verdict = "OK" if not result.mismatches else f"{len(result.mismatches)} MISMATCHES"
+        tables = {True: "identical", False: "DIFFER", None: "not checked"}[result.tables_identical]
+        lines.append(
+            f"  verify: {verdict}; {result.commands_compared} commands compared, "
+            f"final tables {tables}"
+        )
+        lines += [f"    {m}" for m in result.mismatches[:max_mismatches]]
+        if len(result.mismatches) > max_mismatches:
+            lines.append(f"    ... {len(result.mismatches) - max_mismatches} more (see --json)")
+    if result.what_if is not None:
+        lines.append(
+            f"  what-if: {len(result.what_if)} of {result.what_if_updates} decisions would differ"
+        )
+        for d in result.what_if[:max_mismatches]:
+            lines.append(
+                f"    update {d.update}: recorded {d.recorded} -> alternative {d.alternative}"
+            )
+    lines += [f"  note: {n}" for n in result.notes]
+    lines.append(
+        f"  {result.messages} messages in {result.read_s + result.replay_s:.2f} s "
+        f"({result.messages_per_s:.0f} msg/s)"
+    )
+    return lines
+
+
+def _mission(name: str | None, source: Path) -> Mission | None:
+    """The mission to draw: --mission, else the one run.json names, else none."""
+    from sitl.missions import load_mission
+
+    chosen = name or _run_json(source).get("mission")
+    return load_mission(chosen) if chosen else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        settings = load_settings(args.settings)
+        result = replay_path(
+            args.source,
+            verify=args.verify,
+            qtables=args.qtables,
+            config=args.config,
+            settings=settings,
+        )
+        if args.plot is not None:
+            from mission.replay_plots import write_plots
+            from sitl.missions import MissionError
+
+            try:
+                mission = _mission(args.mission, Path(args.source))
+            except MissionError as exc:
+                raise ReplayError(str(exc)) from None
+            written = write_plots(result, args.plot, settings.plots, mission)
+            result.notes.append("plots: " + ", ".join(str(p) for p in written))
+    except (ReplayError, ReplaySettingsError) as exc:
+        print(f"humaq replay: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for line in report_lines(
+        result, per_update=not args.quiet, max_mismatches=settings.verify.report_max_mismatches
+    ):
+        print(line)
+    if args.json:
+        print(json.dumps(result.to_json()), flush=True)
+    return EXIT_MISMATCH if args.verify and result.mismatches else EXIT_OK
+
+
+def _run_json(source: Path) -> dict[str, Any]:
+    path = source / "run.json"
+    if source.is_dir() and path.is_file():
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError:
+            return {}
+    return {}
+
+
+if __name__ == "__main__":
+    sys.exit(main())
