@@ -120,7 +120,7 @@ class HuMAQ:
         step_open = self._open
         if step_open is None:
             raise RuntimeError("HuMAQ.learn() called without an open decide()")
-        next_percepts = self._perceive(next_obs)
+        next_percepts = self._perceive(next_obs, new_sweep=True)
         decision = step_open.decision
         step = Transition(
             obs=step_open.obs,
@@ -244,9 +244,10 @@ class HuMAQ:
     def _context(self) -> Context:
         return Context(self.config, self.rng, self.runs_completed)
 
-    def _perceive(self, obs: Observation) -> Percepts:
-        """Percepts of `obs`; the sweep that closed the last step is not counted twice."""
-        if self._seen is not None and self._seen[0] == obs:
+    def _perceive(self, obs: Observation, new_sweep: bool = False) -> Percepts:
+        """Percepts of `obs`. `learn` always brings a new sweep; `decide` on the observation
+        that closed the last step reuses it, so that sweep counts once for repetition."""
+        if not new_sweep and self._seen is not None and self._seen[0] == obs:
             return self._seen[1]
         rep = self._tracker.push(max(obs.sweep.light))
         percepts = perceive(obs, rep, self.config)

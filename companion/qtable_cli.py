@@ -1,0 +1,196 @@
+"""`humaq qtable show FILE`: print a stored Q-table the way the paper's Fig. 12 shows one.
+
+Rows are states with their decoded percepts (b1 b2 b3 rep for goal-seeking, zones for
+obstacle-avoidance, fine/low for Hunger), columns the agent's actions, cells the Q values; the
+greedy action of each row is starred. By default the most visited states are listed (the
+table has 1024 goal states, most never seen). A summary gives visits and changed entries,
+against an initial table when `--against` names one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+import numpy as np
+
+from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action
+from companion.humaq.learner import POLICY_SCHEMA
+from companion.humaq.qtables import QTableError, load_state, read_header
+from companion.humaq.states import decode_goal_state, decode_obstacle_state
+from companion.humaq.tablediff import table_changes
+
+AGENTS = ("goal", "obstacle", "hunger")
+AGENT_TITLES = {
+    "goal": "Goal-seeking agent (light sensor)",
+    "obstacle": "Obstacle-avoidance agent (ultrasonic sensor)",
+    "hunger": "Hunger agent (battery)",
+}
+ACTION_LABELS = {
+    "goal": [f"{45 * k}deg" for k in range(8)],  # Table III: rotate k*45 deg clockwise
+    "obstacle": [f"speed{level}" for level in range(5)],  # Table VI levels
+    "hunger": ["continue", "shutdown"],
+}
+JOINT_BEST_SHOWN = 3  # joint-action tables (41 columns) list the best few actions per state
+
+
+class CliError(Exception):
+    """A user-facing problem: printed without a traceback."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `humaq qtable`; returns the process exit code."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        print(show(args.file, agents=args.agent, top=args.top, against=args.against))
+    except (CliError, QTableError) as exc:
+        print(f"humaq qtable: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="humaq qtable", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    show_p = sub.add_parser("show", help="print a Q-table file like the paper's Fig. 12")
+    show_p.add_argument("file", help="a Q-table file (.npz) written by the companion")
+    show_p.add_argument(
+        "--agent", choices=AGENTS, action="append", help="only this agent (repeatable)"
+    )
+    show_p.add_argument(
+        "--top",
+        type=_positive_int,
+        default=20,
+        help="states listed per agent, most visited first (default 20)",
+    )
+    show_p.add_argument(
+        "--against", metavar="INITIAL", help="count entries increased/decreased vs this file"
+    )
+    return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def show(
+    path: str, agents: list[str] | None = None, top: int = 20, against: str | None = None
+) -> str:
+    """The text `humaq qtable show` prints."""
+    state, _ = load_state(path)
+    _check_policy(state, path)
+    header = read_header(path)
+    reference = None
+    if against is not None:
+        reference, _ = load_state(against)
+        _check_policy(reference, against)
+        if reference.get("arbiter") != state.get("arbiter"):
+            raise CliError(
+                f"{against}: expected tables of arbiter {state.get('arbiter')!r} like {path}, "
+                f"got {reference.get('arbiter')!r}"
+            )
+    changes = table_changes(reference, state) if reference is not None else None
+    lines = _summary(path, state, header)
+    for name in agents or AGENTS:
+        entry = state["agents"][name]
+        q, visits = np.asarray(entry["q"]), np.asarray(entry["visits"])
+        lines += ["", _agent_heading(name, q, visits)]
+        if changes is not None:
+            c = changes[name]
+            lines.append(
+                f"  vs {against}: value increased {c.increased}, decreased {c.decreased}, "
+                f"total change {c.total_changed}"
+            )
+        lines += _table(name, q, visits, top)
+    return "\n".join(lines)
+
+
+def _check_policy(state: dict[str, Any], path: str) -> None:
+    agents = state.get("agents")
+    if state.get("schema") != POLICY_SCHEMA or not isinstance(agents, dict):
+        raise CliError(f"{path}: expected a HuMAQ policy state, got schema {state.get('schema')!r}")
+    missing = [name for name in AGENTS if name not in agents]
+    if missing:
+        raise CliError(f"{path}: expected tables for {list(AGENTS)}, missing {missing}")
+
+
+def _summary(path: str, state: dict[str, Any], header: dict[str, Any]) -> list[str]:
+    meta = header.get("meta") or {}
+    meta_text = ", ".join(f"{k}={v}" for k, v in sorted(meta.items())) or "none"
+    return [
+        f"{path}: {header['format']} v{header['version']}, arbiter {state.get('arbiter')}",
+        f"runs completed {state.get('runs_completed')}, updates {state.get('updates_total')}; "
+        f"meta: {meta_text}",
+    ]
+
+
+def _agent_heading(name: str, q: np.ndarray, visits: np.ndarray) -> str:
+    states_seen = int((visits.sum(axis=1) > 0).sum())
+    return (
+        f"{AGENT_TITLES[name]}: {q.shape[0]} states x {q.shape[1]} actions; "
+        f"{states_seen} states visited, {int((visits > 0).sum())} entries updated, "
+        f"{int(visits.sum())} updates"
+    )
+
+
+def _percepts(name: str, state: int) -> str:
+    if name == "goal":
+        b1, b2, b3, rep = decode_goal_state(state)
+        return f"b={b1} {b2} {b3} rep={rep}"
+    if name == "obstacle":
+        z1, z2, z3, rep = decode_obstacle_state(state)
+        return f"z={z1} {z2} {z3} rep={rep}"
+    return "battery low" if state else "battery fine"
+
+
+def _rows(visits: np.ndarray, top: int) -> np.ndarray:
+    """Most visited states first (ties: lower state); unvisited tables list the first ones."""
+    per_state = visits.sum(axis=1)
+    order = np.lexsort((np.arange(per_state.size), -per_state))
+    visited = order[per_state[order] > 0]
+    return (visited if visited.size else order)[:top]
+
+
+def _table(name: str, q: np.ndarray, visits: np.ndarray, top: int) -> list[str]:
+    rows = _rows(visits, top)
+    joint = q.shape[1] == N_JOINT_ACTIONS
+    labels = ["best joint actions"] if joint else ACTION_LABELS[name][: q.shape[1]]
+    width = 9
+    head = f"  {'state':>5}  {'percepts':<16} {'visits':>6}  " + " ".join(
+        f"{label:>{width}}" for label in labels
+    )
+    out = [head, "  " + "-" * (len(head) - 2)]
+    for state in rows:
+        row, greedy = q[state], int(np.argmax(q[state]))
+        prefix = f"  {state:>5}  {_percepts(name, int(state)):<16} {int(visits[state].sum()):>6}  "
+        if joint:
+            best = np.argsort(-row, kind="stable")[:JOINT_BEST_SHOWN]
+            cells = ", ".join(f"{_joint_label(int(a))}={row[a]:.2f}" for a in best)
+        else:
+            cells = " ".join(
+                f"{row[a]:>{width - 1}.2f}{'*' if a == greedy else ' '}" for a in range(row.size)
+            )
+        out.append(prefix + cells)
+    out.append(f"  ({len(rows)} of {q.shape[0]} states shown; * = greedy action)")
+    if name == "hunger":
+        out.append(
+            "  (while the battery is fine the policy never shuts down unless "
+            "[humaq.hunger] allow_shutdown_when_fine = true)"
+        )
+    return out
+
+
+def _joint_label(action: int) -> str:
+    decoded = decode_joint_action(action)
+    if decoded is None:
+        return "shutdown"
+    sector, level = decoded
+    return f"{45 * sector}deg/speed{level}"

@@ -1,0 +1,86 @@
+"""`humaq qtable show`: the Fig. 12-style table, summary, filters and clean errors."""
+
+import subprocess
+import sys
+
+import numpy as np
+
+from companion import qtable_cli
+from companion.humaq.config import load_humaq_config
+from companion.humaq.learner import HuMAQ
+from companion.humaq.qtables import save_state
+from companion.humaq.states import goal_state
+
+
+def write_tables(tmp_path, arbiter="priority"):
+    """An initial file and a final one where goal state (2,3,1,0) learned 'rotate 90 deg'."""
+    p = HuMAQ(load_humaq_config({"arbiter": {"name": arbiter}}), np.random.default_rng(0))
+    initial = tmp_path / "initial.npz"
+    save_state(initial, p.state_dict(), {"seed": 0})
+    state = p.state_dict()
+    x = goal_state(2, 3, 1, 0)
+    state["agents"]["goal"]["q"][x, 2] = 42.5
+    state["agents"]["goal"]["q"][x, 5] = -17.25
+    state["agents"]["goal"]["visits"][x, [2, 5]] = [3, 1]
+    state["runs_completed"], state["updates_total"] = 1, 4
+    final = tmp_path / "final.npz"
+    save_state(final, state, {"seed": 0, "run": 0})
+    return initial, final, x
+
+
+def test_show_prints_decoded_states_actions_and_values(tmp_path, capsys):
+    _, final, x = write_tables(tmp_path)
+    assert qtable_cli.main(["show", str(final), "--agent", "goal", "--top", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "arbiter priority" in out and "runs completed 1, updates 4" in out
+    assert "Goal-seeking agent" in out and "Obstacle-avoidance" not in out
+    row = next(line for line in out.splitlines() if line.strip().startswith(str(x)))
+    assert "b=2 3 1 rep=0" in row and "42.50*" in row and "-17.25" in row
+    assert "1 states visited, 2 entries updated, 4 updates" in out
+    assert "(1 of 1024 states shown" in out
+    header = next(line for line in out.splitlines() if "percepts" in line)
+    assert "0deg" in header and "315deg" in header
+
+
+def test_show_against_the_initial_table_counts_changes(tmp_path, capsys):
+    initial, final, _ = write_tables(tmp_path)
+    assert qtable_cli.main(["show", str(final), "--against", str(initial)]) == 0
+    out = capsys.readouterr().out
+    assert "value increased 1, decreased 1, total change 2" in out
+    assert "Hunger agent" in out and "battery fine" in out
+
+
+def test_show_joint_action_tables(tmp_path, capsys):
+    _, final, _ = write_tables(tmp_path, arbiter="sum_q")
+    assert qtable_cli.main(["show", str(final), "--agent", "obstacle", "--top", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "250 states x 41 actions" in out and "deg/speed" in out
+
+
+def test_bad_files_give_a_one_line_error_and_exit_1(tmp_path, capsys):
+    assert qtable_cli.main(["show", str(tmp_path / "missing.npz")]) == 1
+    assert "missing.npz: no Q-table file" in capsys.readouterr().err
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"\x00" * 100)
+    assert qtable_cli.main(["show", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("humaq qtable: error:") and "damaged" in err and "Traceback" not in err
+
+
+def test_show_runs_as_a_subprocess_through_the_humaq_entry_point(tmp_path):
+    _, final, _ = write_tables(tmp_path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mission", "qtable", "show", str(final), "--top", "3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "b=2 3 1 rep=0" in proc.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "mission", "qtable", "show", str(tmp_path / "nope.npz")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 1 and "Traceback" not in bad.stderr and "nope.npz" in bad.stderr
