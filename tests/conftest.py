@@ -106,3 +106,96 @@ def sitl_server() -> Iterator[Callable[..., SitlServer]]:
     finally:
         for server in started:
             server.stop()
+
+
+class TcpPeer:
+    """A minimal MAVLink peer on 127.0.0.1 for unit tests: accepts one client, sends what
+    the test gives it and collects what the client sends. Not an autopilot: tests script it.
+    """
+
+    def __init__(self, sysid: int = 1, compid: int = 1) -> None:
+        import socket
+        import threading
+
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self.url = f"tcp:127.0.0.1:{self.port}"
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.received: list = []
+        self.conn: socket.socket | None = None
+        self._accepted = threading.Event()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        import select
+
+        self.server.settimeout(5.0)
+        try:
+            self.conn, _ = self.server.accept()
+        except OSError:
+            return
+        self._accepted.set()
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.conn], [], [], 0.05)
+            if not ready:
+                continue
+            try:
+                data = self.conn.recv(65536)
+            except OSError:
+                return
+            if not data:
+                return
+            with self._lock:
+                self.received.extend(self.parser.parse_buffer(data) or [])
+
+    def wait_client(self, timeout_s: float = 5.0) -> None:
+        if not self._accepted.wait(timeout_s):
+            raise RuntimeError("no client connected to the test peer")
+
+    def send(self, msg, mav=None) -> None:
+        """Encode `msg` with this peer's identity (or `mav`'s) and send it."""
+        self.send_bytes(bytes(msg.pack(mav or self.mav)))
+
+    def send_bytes(self, data: bytes) -> None:
+        self.wait_client()
+        assert self.conn is not None
+        self.conn.sendall(data)
+
+    def messages(self, mtype: str | None = None) -> list:
+        with self._lock:
+            return [m for m in self.received if mtype is None or m.get_type() == mtype]
+
+    def drop_client(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.server.close()
+        self._thread.join(timeout=5)
+        if self.conn is not None:
+            self.conn.close()
+
+
+@pytest.fixture
+def tcp_peer() -> Iterator[Callable[..., TcpPeer]]:
+    """Factory fixture: `peer = tcp_peer(sysid=1, compid=1)`; closed at teardown."""
+    peers: list[TcpPeer] = []
+
+    def factory(**kw) -> TcpPeer:
+        peer = TcpPeer(**kw)
+        peers.append(peer)
+        return peer
+
+    try:
+        yield factory
+    finally:
+        for peer in peers:
+            peer.close()
