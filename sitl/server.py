@@ -1,0 +1,150 @@
+"""Serve the simulator over TCP in real time × speedup, like ArduPilot SITL's port 5760.
+
+One thread, one selector: the simulation clock follows the wall clock times `speedup`, each
+accepted client becomes a `Link` of the shared simulator, and sockets only carry bytes.
+Slow clients get their bytes buffered (up to sim.tx_buffer_bytes), never stall the others.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import selectors
+import socket
+import time
+from dataclasses import dataclass
+
+from sitl.link import Link
+from sitl.simulator import Simulator
+
+_RECV_BYTES = 65536
+_MAX_CATCHUP_TICKS = 200  # per loop turn: keeps sockets served even when behind
+
+
+@dataclass
+class ServerStats:
+    lag_max_s: float = 0.0  # worst lag of the sim clock behind wall × speedup (sim s)
+    lag_s: float = 0.0  # the lag at the last loop turn
+    accepted: int = 0
+    refused: int = 0
+
+
+class RealTimeClock:
+    """Simulated time due now: (wall - start) × speedup."""
+
+    def __init__(self, speedup: float) -> None:
+        if speedup <= 0:
+            raise ValueError(f"speedup: expected > 0, got {speedup}")
+        self.speedup = speedup
+        self._t0 = time.monotonic()
+
+    def sim_due(self) -> float:
+        return (time.monotonic() - self._t0) * self.speedup
+
+    def wall_until(self, sim_t: float, sim_now_due: float) -> float:
+        return max(0.0, (sim_t - sim_now_due) / self.speedup)
+
+
+class SitlServer:
+    """A listening socket plus the clients of one simulator."""
+
+    def __init__(self, sim: Simulator, host: str, port: int, speedup: float) -> None:
+        self.sim = sim
+        self.clock = RealTimeClock(speedup)
+        self.stats = ServerStats()
+        self._sel = selectors.DefaultSelector()
+        self._listener = socket.create_server((host, port), reuse_port=False)
+        self._listener.setblocking(False)
+        self._sel.register(self._listener, selectors.EVENT_READ, None)
+        self._clients: dict[socket.socket, Link] = {}
+        self._stop = False
+
+    @property
+    def address(self) -> tuple[str, int]:
+        host, port = self._listener.getsockname()[:2]
+        return host, port
+
+    def stop(self) -> None:
+        """Ask serve_forever to return (safe from a signal handler)."""
+        self._stop = True
+
+    def close(self) -> None:
+        for sock in list(self._clients):
+            self._drop(sock)
+        self._sel.unregister(self._listener)
+        self._listener.close()
+        self._sel.close()
+
+    def _accept(self) -> None:
+        try:
+            sock, _ = self._listener.accept()
+        except BlockingIOError:
+            return
+        if len(self._clients) >= self.sim.cfg.sim.max_links:
+            self.stats.refused += 1
+            sock.close()
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._clients[sock] = self.sim.open_link()
+        self._sel.register(sock, selectors.EVENT_READ, None)
+        self.stats.accepted += 1
+
+    def _drop(self, sock: socket.socket) -> None:
+        link = self._clients.pop(sock, None)
+        if link is not None:
+            self.sim.close_link(link)
+        with contextlib.suppress(KeyError, ValueError):
+            self._sel.unregister(sock)
+        sock.close()
+
+    def _read(self, sock: socket.socket) -> None:
+        try:
+            data = sock.recv(_RECV_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._drop(sock)
+            return
+        if not data:
+            self._drop(sock)
+            return
+        self.sim.receive(self._clients[sock], data)
+
+    def _flush(self) -> None:
+        for sock, link in list(self._clients.items()):
+            if link.closed:  # fault injection closed it
+                self._drop(sock)
+                continue
+            if not link.pending():
+                continue
+            data = link.take()
+            try:
+                sent = sock.send(data)
+            except (BlockingIOError, InterruptedError):
+                sent = 0
+            except OSError:
+                self._drop(sock)
+                continue
+            if sent < len(data):
+                link.unread(data[sent:])
+
+    def serve_forever(self) -> None:
+        """Run until stop(): tick the simulation on schedule, move bytes both ways."""
+        sim = self.sim
+        while not self._stop:
+            due = self.clock.sim_due()
+            n = 0
+            while sim.time_s + sim.dt <= due and n < _MAX_CATCHUP_TICKS:
+                sim.step()
+                n += 1
+            lag = due - sim.time_s
+            self.stats.lag_s = lag
+            self.stats.lag_max_s = max(self.stats.lag_max_s, lag)
+            self._flush()
+            timeout = self.clock.wall_until(sim.time_s + sim.dt, self.clock.sim_due())
+            for key, _ in self._sel.select(timeout=min(timeout, 0.05)):
+                if key.fileobj is self._listener:
+                    self._accept()
+                else:
+                    self._read(key.fileobj)  # type: ignore[arg-type]
+            self._flush()

@@ -1,0 +1,290 @@
+"""Outgoing telemetry: one builder per streamed message, filled from the simulator's state.
+
+Field conventions are ArduPilot's (GCS_Common.cpp): SYS_STATUS mV / cA / %, BATTERY_STATUS
+pack voltage in voltages[0] and UINT16_MAX in unused cells, DISTANCE_SENSOR in cm with the
+fixed RNGFND1_ORIENT, RANGEFINDER in metres, GLOBAL_POSITION_INT zero until the EKF has an
+origin, LOCAL_POSITION_NED only once it has one, SERVO_OUTPUT_RAW 0 on never-used outputs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+if TYPE_CHECKING:
+    from sitl.simulator import Simulator
+
+# ArduPilot's Location scaling: metres per 1e-7 degree of latitude (AP_Math/location.h)
+LOCATION_SCALING_FACTOR = 0.011131884502145034
+UINT16_MAX = 0xFFFF
+INT16_MAX = 0x7FFF
+
+# EKF_STATUS_REPORT flags: a healthy EKF3 on a rover (attitude, velocities, positions)
+EKF_FLAGS_READY = (
+    mav.EKF_ATTITUDE
+    | mav.EKF_VELOCITY_HORIZ
+    | mav.EKF_VELOCITY_VERT
+    | mav.EKF_POS_HORIZ_REL
+    | mav.EKF_POS_HORIZ_ABS
+    | mav.EKF_POS_VERT_ABS
+    | mav.EKF_PRED_POS_HORIZ_REL
+    | mav.EKF_PRED_POS_HORIZ_ABS
+)
+EKF_FLAGS_WARMUP = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
+
+_SENSORS = (
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mav.MAV_SYS_STATUS_SENSOR_LASER_POSITION  # ArduPilot's bit for "rangefinder"
+    | mav.MAV_SYS_STATUS_AHRS
+    | mav.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+
+FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | mav.FIRMWARE_VERSION_TYPE_DEV
+CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION
+)
+
+
+class Geo:
+    """Flat-earth conversion between local NED metres and lat/lon, as ArduPilot's Location."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        self.lat_e7 = round(lat_deg * 1e7)
+        self.lon_e7 = round(lon_deg * 1e7)
+        self.alt_mm = round(alt_m * 1000)
+        self._lon_scale = max(math.cos(math.radians(lat_deg)), 0.01)
+
+    def to_global(self, x: float, y: float) -> tuple[int, int]:
+        dlat = x / LOCATION_SCALING_FACTOR
+        dlon = y / (LOCATION_SCALING_FACTOR * self._lon_scale)
+        return self.lat_e7 + round(dlat), self.lon_e7 + round(dlon)
+
+    def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        x = (lat_deg * 1e7 - self.lat_e7) * LOCATION_SCALING_FACTOR
+        y = (lon_deg * 1e7 - self.lon_e7) * LOCATION_SCALING_FACTOR * self._lon_scale
+        return x, y
+
+
+class Telemetry:
+    """Builds messages on demand; each at most once per tick, shared by all links."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+        self._cache: dict[int, mav.MAVLink_message] = {}
+        self._cache_tick = -1
+        self.builders: dict[int, Callable[[], mav.MAVLink_message | None]] = {
+            mav.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            mav.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+            mav.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
+            mav.MAVLINK_MSG_ID_ATTITUDE: self.attitude,
+            mav.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
+            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position_int,
+            mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.local_position_ned,
+            mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: self.ekf_status_report,
+            mav.MAVLINK_MSG_ID_DISTANCE_SENSOR: self.distance_sensor,
+            mav.MAVLINK_MSG_ID_RANGEFINDER: self.rangefinder,
+            mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self.servo_output_raw,
+            mav.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
+            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            mav.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+        }
+
+    def build(self, msgid: int) -> mav.MAVLink_message | None:
+        """The message for `msgid` now (None: not available, e.g. no EKF origin yet)."""
+        sim = self.sim
+        if self._cache_tick != sim.ticks:
+            self._cache.clear()
+            self._cache_tick = sim.ticks
+        msg = self._cache.get(msgid)
+        if msg is None:
+            msg = self.builders[msgid]()
+            if msg is not None:
+                self._cache[msgid] = msg
+        return msg
+
+    def _ms(self) -> int:
+        return round(self.sim.time_s * 1000.0) & 0xFFFFFFFF
+
+    # --- builders ----------------------------------------------------------------------------
+
+    def heartbeat(self) -> mav.MAVLink_message:
+        ap = self.sim.autopilot
+        return mav.MAVLink_heartbeat_message(
+            mav.MAV_TYPE_GROUND_ROVER,
+            mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ap.base_mode(),
+            ap.mode,
+            ap.system_status(),
+            3,
+        )
+
+    def sys_status(self) -> mav.MAVLink_message:
+        b = self.sim.battery
+        return mav.MAVLink_sys_status_message(
+            _SENSORS,
+            _SENSORS,
+            _SENSORS,
+            100,  # load (per mille)
+            min(UINT16_MAX - 1, round(b.voltage * 1000.0)),
+            round(b.current_a * 100.0),
+            b.remaining_pct,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def battery_status(self) -> mav.MAVLink_message:
+        b = self.sim.battery
+        cells = [UINT16_MAX] * 10
+        cells[0] = min(UINT16_MAX - 1, round(b.voltage * 1000.0))
+        return mav.MAVLink_battery_status_message(
+            0,
+            mav.MAV_BATTERY_FUNCTION_UNKNOWN,
+            mav.MAV_BATTERY_TYPE_LIPO,
+            INT16_MAX,
+            cells,
+            round(b.current_a * 100.0),
+            round(b.consumed_mah),
+            -1,
+            b.remaining_pct,
+            0,
+            mav.MAV_BATTERY_CHARGE_STATE_OK,
+            [0, 0, 0, 0],
+            0,
+            0,
+        )
+
+    def attitude(self) -> mav.MAVLink_message:
+        body = self.sim.body
+        yaw = (body.heading + math.pi) % math.tau - math.pi
+        return mav.MAVLink_attitude_message(self._ms(), 0.0, 0.0, yaw, 0.0, 0.0, body.turn_rate)
+
+    def vfr_hud(self) -> mav.MAVLink_message:
+        sim = self.sim
+        body = sim.body
+        speed = abs(body.speed)
+        throttle = round(100.0 * sim.autopilot.speed_demand / sim.cfg.rover.max_speed_mps)
+        return mav.MAVLink_vfr_hud_message(
+            speed,
+            speed,
+            int(body.heading_deg) % 360,
+            max(-100, min(100, throttle)),
+            sim.geo.alt_mm / 1000.0,
+            0.0,
+        )
+
+    def global_position_int(self) -> mav.MAVLink_message:
+        sim = self.sim
+        body = sim.body
+        vx = body.speed * math.cos(body.heading)
+        vy = body.speed * math.sin(body.heading)
+        hdg = round(body.heading_deg * 100.0) % 36000
+        if not sim.ekf_ready:
+            return mav.MAVLink_global_position_int_message(self._ms(), 0, 0, 0, 0, 0, 0, 0, hdg)
+        lat, lon = sim.geo.to_global(body.x, body.y)
+        return mav.MAVLink_global_position_int_message(
+            self._ms(), lat, lon, sim.geo.alt_mm, 0, round(vx * 100.0), round(vy * 100.0), 0, hdg
+        )
+
+    def local_position_ned(self) -> mav.MAVLink_message | None:
+        sim = self.sim
+        if not sim.ekf_ready:
+            return None
+        body = sim.body
+        vx = body.speed * math.cos(body.heading)
+        vy = body.speed * math.sin(body.heading)
+        return mav.MAVLink_local_position_ned_message(self._ms(), body.x, body.y, 0.0, vx, vy, 0.0)
+
+    def ekf_status_report(self) -> mav.MAVLink_message:
+        ready = self.sim.ekf_ready
+        var = 0.02 if ready else 1.0
+        flags = EKF_FLAGS_READY if ready else EKF_FLAGS_WARMUP
+        return mav.MAVLink_ekf_status_report_message(flags, var, var, var, var, 0.0, 0.0)
+
+    def _range_limits_cm(self) -> tuple[int, int]:
+        p = self.sim.params
+        return round(p.get("RNGFND1_MIN") * 100.0), round(p.get("RNGFND1_MAX") * 100.0)
+
+    def distance_sensor(self) -> mav.MAVLink_message:
+        sim = self.sim
+        rf = sim.cfg.rangefinder
+        lo, hi = self._range_limits_cm()
+        cm = sim.range_cm
+        current = rf.no_echo_cm if cm is None or cm > hi else max(lo, cm)
+        return mav.MAVLink_distance_sensor_message(
+            self._ms(),
+            lo,
+            hi,
+            current,
+            rf.sensor_type,
+            rf.instance,
+            int(sim.params.get("RNGFND1_ORIENT")),
+            0,
+            0.0,
+            0.0,
+            [0.0, 0.0, 0.0, 0.0],
+            0,
+        )
+
+    def rangefinder(self) -> mav.MAVLink_message:
+        sim = self.sim
+        lo, hi = self._range_limits_cm()
+        cm = sim.range_cm
+        current = sim.cfg.rangefinder.no_echo_cm if cm is None or cm > hi else max(lo, cm)
+        return mav.MAVLink_rangefinder_message(current / 100.0, 0.0)
+
+    def servo_output_raw(self) -> mav.MAVLink_message:
+        sim = self.sim
+        pwm = sim.motor_pwm()
+        return mav.MAVLink_servo_output_raw_message(
+            round(sim.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:16]
+        )
+
+    def system_time(self) -> mav.MAVLink_message:
+        sim = self.sim
+        unix_us = round((sim.cfg.sim.epoch_unix_s + sim.time_s) * 1e6)
+        return mav.MAVLink_system_time_message(unix_us, self._ms())
+
+    def autopilot_version(self) -> mav.MAVLink_message:
+        sysid = self.sim.cfg.identity.sysid
+        return mav.MAVLink_autopilot_version_message(
+            CAPABILITIES,
+            FLIGHT_SW_VERSION,
+            0,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            0x48554D4151000000 + sysid,  # "HUMAQ" + sysid: a stable board uid
+            [0] * 18,
+        )
+
+    def home_position(self) -> mav.MAVLink_message | None:
+        sim = self.sim
+        if not sim.ekf_ready:
+            return None
+        hx, hy = sim.autopilot.home_xy
+        lat, lon = sim.geo.to_global(hx, hy)
+        return mav.MAVLink_home_position_message(
+            lat, lon, sim.geo.alt_mm, hx, hy, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0
+        )
