@@ -1,0 +1,249 @@
+"""`humaq replay` on real recorded runs: in-process (VirtualSitl + VirtualLink) and over TCP
+against the simulator subprocess with the companion CLI as a second subprocess."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.config import load_config, with_overrides
+from companion.controller import run_mission
+from companion.humaq import HuMAQ, load_humaq_config, save_state
+from companion.link import VirtualLink
+from mission.replay import ReplayError, replay_path
+from mission.tlog_reader import TIMESTAMP_LEN, read_tlog
+from sitl.missions import load_mission
+from sitl.virtual import VirtualSitl
+
+REPO = Path(__file__).resolve().parents[2]
+MISSION = "indoor"
+UPDATES = 5
+SEED = 7
+
+
+def record_in_process(run_dir: Path, *, seed: int = SEED, updates: int = UPDATES) -> Path:
+    """One companion run against the in-process simulator, recorded like `humaq companion`."""
+    mission = load_mission(MISSION)
+    cfg = with_overrides(
+        load_config(),
+        {"run": {"seed": seed, "max_updates": updates},
+         "goal": {"light_threshold": mission.goal.light_threshold}},
+    )  # fmt: skip
+    policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
+    sitl = VirtualSitl(mission, seed=seed)
+    link = VirtualLink(sitl.connect())
+    try:
+        summary = run_mission(link, cfg, policy, run_dir)
+    finally:
+        link.close()
+    assert summary.updates == updates, summary
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def virtual_run(tmp_path_factory) -> Path:
+    return record_in_process(tmp_path_factory.mktemp("virtual") / "run")
+
+
+@pytest.fixture(scope="module")
+def tcp_run(tmp_path_factory) -> Path:
+    """The companion CLI over TCP against `python -m sitl`, both real subprocesses."""
+    from tests.conftest import start_sitl
+
+    base = tmp_path_factory.mktemp("tcp")
+    server = start_sitl(mission=MISSION, speedup=10.0, seed=SEED)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "companion", "--connect", server.url,
+             "--run-dir", str(base / "run"), "--qtables", str(base / "q.npz"),
+             "--max-updates", "3", "--seed", str(SEED), "--goal-threshold",
+             str(load_mission(MISSION).goal.light_threshold), "--json"],
+            cwd=REPO, capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+    finally:
+        server.stop()
+    assert proc.returncode == 0, proc.stderr
+    return base / "run"
+
+
+def _digest(run_dir: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(run_dir.iterdir())}
+
+
+def test_verify_in_process_run_reproduces_everything(virtual_run):
+    before = _digest(virtual_run)
+    result = replay_path(virtual_run, verify=True)
+    assert result.mismatches == []
+    assert result.tables_identical is True
+    assert result.updates == UPDATES
+    assert result.commands_compared > UPDATES * 8  # at least the servo commands of each sweep
+    recorded = [
+        json.loads(line) for line in (virtual_run / "updates.jsonl").read_text().splitlines()
+    ]
+    assert [s.decision.sector for s in result.steps] == [r["decision"]["sector"] for r in recorded]
+    assert [list(s.obs.sweep.light) for s in result.steps] == [
+        r["sweep"]["light"] for r in recorded
+    ]
+    assert (
+        result.summary.end_reason
+        == json.loads((virtual_run / "run.json").read_text())["end_reason"]
+    )
+    assert _digest(virtual_run) == before  # nothing in the run directory was touched
+
+
+@pytest.mark.slow
+def test_verify_tcp_run_from_the_companion_cli(tcp_run):
+    result = replay_path(tcp_run, verify=True)
+    assert result.mismatches == []
+    assert result.tables_identical is True
+    assert result.updates == 3
+    assert result.skipped_bytes == 0
+
+
+def _rewrite_light(src: Path, dst: Path, t_from: float, t_to: float, delta: float) -> int:
+    """Copy a tlog, adding `delta` to every LIGHT reading with vehicle time in (t_from, t_to]."""
+    records, _ = read_tlog(src)
+    data = src.read_bytes()
+    out, changed = [], 0
+    for i, rec in enumerate(records):
+        end = records[i + 1].offset if i + 1 < len(records) else len(data)
+        chunk = data[rec.offset : end]
+        msg = rec.message
+        if msg.get_type() == "NAMED_VALUE_FLOAT" and t_from < msg.time_boot_ms / 1000 <= t_to:
+            enc = mavlink.MAVLink(None, srcSystem=rec.source[0], srcComponent=rec.source[1])
+            enc.seq = msg.get_seq()
+            new = mavlink.MAVLink_named_value_float_message(
+                msg.time_boot_ms, b"LIGHT", min(1023.0, msg.value + delta)
+            )
+            chunk = struct.pack(">Q", rec.timestamp_us) + new.pack(enc)
+            changed += 1
+        out.append(chunk)
+    dst.write_bytes(b"".join(out))
+    return changed
+
+
+def test_altered_log_reports_mismatches_with_the_update_number(virtual_run, tmp_path):
+    altered = tmp_path / "altered"
+    altered.mkdir()
+    for p in virtual_run.iterdir():
+        (altered / p.name).write_bytes(p.read_bytes())
+    recorded = [
+        json.loads(line) for line in (virtual_run / "updates.jsonl").read_text().splitlines()
+    ]
+    k = 3  # alter what the head saw during the sweep that opened update 3
+    changed = _rewrite_light(
+        virtual_run / "mavlink.tlog", altered / "mavlink.tlog",
+        recorded[k - 2]["next_sweep"]["time_s"] - 1e-3 if k > 1 else 0.0,
+        recorded[k - 1]["sweep"]["time_s"], 250.0,
+    )  # fmt: skip
+    assert changed > 0
+    result = replay_path(altered, verify=True)
+    assert result.mismatches, "an altered light reading must change what replay derives"
+    assert min(m.update for m in result.mismatches) == k
+    light = [m for m in result.mismatches if m.where == "sweep.light"]
+    assert light and light[0].update == k
+    assert light[0].recorded == recorded[k - 1]["sweep"]["light"]
+    assert light[0].replayed != light[0].recorded
+    assert result.tables_identical is False
+
+
+def test_what_if_other_tables_and_same_tables(virtual_run, tmp_path):
+    same = replay_path(virtual_run, qtables=virtual_run / "qtables_initial.npz")
+    assert same.what_if == []  # the recorded tables and seed decide exactly as recorded
+    assert same.what_if_updates == UPDATES
+    cfg = load_config(virtual_run / "config.toml")
+    other = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(12345))
+    save_state(tmp_path / "other.npz", other.state_dict(), {"seed": 12345})
+    result = replay_path(virtual_run, qtables=tmp_path / "other.npz")
+    assert result.what_if, "a different random table must decide differently somewhere"
+    diff = result.what_if[0]
+    assert 1 <= diff.update <= UPDATES and diff.recorded != diff.alternative
+    assert set(diff.recorded) == {"shutdown", "sector", "speed_level"}
+
+
+def test_what_if_other_settings(virtual_run, tmp_path):
+    alt = tmp_path / "alt.toml"
+    alt.write_text('[humaq.exploration]\nstrategy = "softmax"\n')
+    result = replay_path(virtual_run, config=alt)
+    assert result.what_if is not None and result.what_if_updates == UPDATES
+
+
+def test_truncated_run_log_replays_up_to_the_damage(virtual_run, tmp_path):
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    for p in virtual_run.iterdir():
+        (cut / p.name).write_bytes(p.read_bytes())
+    data = (virtual_run / "mavlink.tlog").read_bytes()
+    records, _ = read_tlog(virtual_run / "mavlink.tlog")
+    at = records[len(records) // 2].offset + TIMESTAMP_LEN + 5
+    (cut / "mavlink.tlog").write_bytes(data[:at])
+    result = replay_path(cut, verify=True)
+    assert result.skipped_bytes == TIMESTAMP_LEN + 5
+    assert result.damage[0].offset == records[len(records) // 2].offset
+    assert result.summary.end_reason == "link_lost"
+    assert 0 < result.updates < UPDATES
+    # everything up to the damage agrees; the rest of the recording is reported missing
+    assert {m.kind for m in result.mismatches} <= {"missing", "table", "update"}
+
+
+def test_bare_tlog_gives_telemetry_and_sweeps(virtual_run, tmp_path):
+    tlog = tmp_path / "flight.tlog"
+    tlog.write_bytes((virtual_run / "mavlink.tlog").read_bytes())
+    result = replay_path(tlog)
+    assert result.mode == "telemetry" and result.updates == 0
+    assert len(result.telemetry.sweeps) >= UPDATES
+    assert result.telemetry.positions and result.telemetry.light
+    assert result.telemetry.modes[-1][1] == "HOLD"
+    with_config = replay_path(tlog, config=virtual_run / "config.toml",
+                              qtables=virtual_run / "qtables_initial.npz")  # fmt: skip
+    assert with_config.mode == "replay" and with_config.updates == UPDATES
+
+
+def test_bad_inputs_are_clear_errors(tmp_path):
+    with pytest.raises(ReplayError, match="no such run directory or tlog"):
+        replay_path(tmp_path / "nowhere")
+    with pytest.raises(ReplayError, match="not a run directory"):
+        replay_path(tmp_path)
+    (tmp_path / "notes.txt").write_text("not telemetry\n" * 50)
+    with pytest.raises(ReplayError, match="not a tlog"):
+        replay_path(tmp_path / "notes.txt")
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mission", "replay", *args],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def test_cli_json_verify_and_plots(virtual_run, tmp_path):
+    proc = _cli(str(virtual_run), "--verify", "--json", "--plot", str(tmp_path / "plots"),
+                "--mission", MISSION)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    for key in ("messages", "updates", "mismatches", "skipped_bytes", "messages_per_s"):
+        assert key in summary
+    assert summary["mismatches"] == 0 and summary["updates"] == UPDATES
+    assert summary["messages"] > 1000 and summary["messages_per_s"] > 0
+    assert "verify: OK" in proc.stdout
+    for name in ("trajectory.png", "sweeps.png", "q_changes.png"):
+        png = tmp_path / "plots" / name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_bad_input_is_one_line_without_traceback(tmp_path):
+    proc = _cli(str(tmp_path / "missing-run"))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+    assert "no such run directory or tlog" in proc.stderr
+    (tmp_path / "x.tlog").write_bytes(b"\x00" * 100)
+    proc = _cli(str(tmp_path / "x.tlog"))
+    assert proc.returncode == 2 and "not a tlog" in proc.stderr and "Traceback" not in proc.stderr
