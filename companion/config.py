@@ -345,11 +345,12 @@ def _check(cfg: CompanionConfig, source: str) -> None:
         "heartbeat.rate_hz",
         "link.poll_s",
         "command.ack_timeout_s",
-        "watchdog.stall_timeout_s",
         "sensors.range.max_range_cm",
     ):
         if _get(cfg, name) <= 0:
             raise bad(name, "> 0", _get(cfg, name))
+    if cfg.watchdog.stall_timeout_s < 0:
+        raise bad("watchdog.stall_timeout_s", ">= 0 (0 = off)", cfg.watchdog.stall_timeout_s)
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
     for msg_name in cfg.streams:

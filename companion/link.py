@@ -371,29 +371,38 @@ class VirtualLink(Link):
 
         The simulator produces messages only when asked to advance, so a wall-clock deadline
         would make the number of simulated ticks per call depend on CPU speed. Instead each
-        call advances at most `timeout_s` of simulated time (the transport's ticks).
+        call advances at most one transport wait (<= `timeout_s` of simulated time).
         """
         if self._pending:
             return self._pending.popleft()
-        data = self._transport.read()
+        data = self._read()
         if data:
             self._feed(data)
             if self._pending:
                 return self._pending.popleft()
-        self._transport.wait(timeout_s)
-        data = self._transport.read()
+        self._wait(timeout_s)
+        data = self._read()
         if data:
             self._feed(data)
         return self._pending.popleft() if self._pending else None
 
     def _write(self, data: bytes) -> None:
-        self._transport.write(data)
+        try:
+            self._transport.write(data)
+        except ConnectionError as exc:
+            raise LinkLost(f"virtual link: {exc}") from exc
 
     def _read(self) -> bytes:
-        return self._transport.read()
+        try:
+            return self._transport.read()
+        except ConnectionError as exc:
+            raise LinkLost(f"virtual link: {exc}") from exc
 
     def _wait(self, timeout_s: float) -> None:
-        self._transport.wait(timeout_s)
+        try:
+            self._transport.wait(timeout_s)
+        except ConnectionError as exc:
+            raise LinkLost(f"virtual link: {exc}") from exc
 
     def _close(self) -> None:
         self._transport.close()
