@@ -10,9 +10,19 @@ by what the companion believes.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from companion.config import CompanionConfig, load_config, with_overrides
+from companion.controller import INTERRUPTED, run_mission
+from companion.humaq.types import Policy
+from companion.link import VirtualLink
+from sitl.missions import Mission, load_mission
+from sitl.virtual import VirtualSitl
+
+TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
 
 
 @dataclass(frozen=True)
@@ -69,3 +79,86 @@ def read_results(path: Path) -> list[RunResult]:
         except ValueError as exc:
             raise ValueError(f"{path}:{n}: {exc}") from exc
     return results
+
+
+def companion_config_for(
+    mission: Mission, run_index: int, policy_seed: int, settings: dict[str, Any]
+) -> CompanionConfig:
+    """The companion's defaults, told what the mission says (goal threshold, update limit),
+    the run's index and seed, and the campaign's companion overrides ([runner.companion])."""
+    overrides = {
+        "goal": {"light_threshold": mission.goal.light_threshold},
+        "run": {
+            "seed": int(policy_seed),
+            "max_updates": int(mission.limits.max_updates),
+            "run_index": int(run_index),
+            "save_every_updates": 0,  # the campaign keeps the tables in memory between sets
+        },
+    }
+    config = load_config(overrides=overrides)
+    extra = settings.get("companion") or {}
+    return with_overrides(config, extra) if extra else config
+
+
+def run_once(
+    *,
+    mission: str | Mission,
+    method: str,
+    policy: Policy,
+    run_index: int,
+    sim_seed: int,
+    policy_seed: int,
+    run_dir: Path,
+    trial: int = 0,
+    settings: dict[str, Any] | None = None,
+) -> RunResult:
+    """One run of `policy` on a fresh simulator; the record goes to `run_dir`.
+
+    `settings` is the campaign's [runner] table: `max_sim_time_s`, and optional `sim` /
+    `companion` override tables for the simulator's and the companion's own config loaders.
+
+    The run ends as the companion decides (goal by its light threshold, update limit, hunger)
+    or when the simulated clock passes the mission's / runner's time limit. Whether the goal
+    was reached is then read off the simulator's ground truth.
+    """
+    settings = settings or {}
+    m = mission if isinstance(mission, Mission) else load_mission(mission)
+    config = companion_config_for(m, run_index, policy_seed, settings)
+    time_limit = min(
+        m.limits.max_time_s, float(settings.get("max_sim_time_s", m.limits.max_time_s))
+    )
+    sim = VirtualSitl(m, seed=int(sim_seed), config=settings.get("sim") or None)
+    link = VirtualLink(sim.connect())
+    wall0 = time.perf_counter()
+    try:
+        summary = run_mission(
+            link,
+            config,
+            policy,
+            run_dir,
+            stop_requested=lambda: sim.time_s >= time_limit,
+            connect_url=f"virtual:{m.name}?seed={sim_seed}",
+        )
+    finally:
+        link.close()
+    wall = time.perf_counter() - wall0
+    truth = sim.truth()
+    reason = summary.end_reason
+    if reason == INTERRUPTED and sim.time_s >= time_limit:
+        reason = TIME_LIMIT
+    return RunResult(
+        mission=m.name,
+        method=method,
+        trial=trial,
+        set_index=run_index,
+        sim_seed=int(sim_seed),
+        policy_seed=int(policy_seed),
+        reached_goal=bool(truth.lamp_distance_m <= m.goal.radius_m),
+        updates=summary.updates,
+        sim_time_s=float(summary.sim_time_s),
+        contacts=int(truth.contacts),
+        end_reason=reason,
+        final_distance_m=float(truth.lamp_distance_m),
+        wall_s=wall,
+        run_dir=str(run_dir),
+    )
