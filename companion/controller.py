@@ -52,11 +52,12 @@ class RunSummary:
 
     reached_goal: bool
     updates: int
-    sim_time_s: float
+    sim_time_s: float  # vehicle seconds from taking control to the end (time to goal)
     end_reason: str
     run_dir: str | None
     detail: str = ""
     wall_time_s: float = 0.0
+    vehicle_time_end_s: float = 0.0  # the autopilot's clock (time since boot) at the end
     setpoint_timeouts: int = 0
     setpoints_sent: int = 0
     sweep_s: list[float] = field(default_factory=list)
@@ -103,6 +104,7 @@ class _Run:
         self.sweep_s: list[float] = []
         self.latency_s: list[float] = []
         self.started = False
+        self.control_time_s: float | None = None  # vehicle time when control was taken
         self._save_meta = {"seed": config.run.seed}
 
     def _make_vehicle(self, link: Link) -> Vehicle:
@@ -129,6 +131,8 @@ class _Run:
         found = v.preflight()
         self.on_event("preflight ok: " + ", ".join(f"{k}={v:g}" for k, v in found.items()))
         v.take_control()
+        if self.control_time_s is None:
+            self.control_time_s = v.time_s
         self.on_event("in control: GUIDED, armed")
 
     def observe(self) -> Observation:
@@ -389,7 +393,8 @@ def run_mission(
         summary = RunSummary(
             reached_goal=reason == GOAL,
             updates=run.updates,
-            sim_time_s=v.time_s or 0.0,
+            sim_time_s=(v.time_s or 0.0) - (run.control_time_s or v.time_s or 0.0),
+            vehicle_time_end_s=v.time_s or 0.0,
             end_reason=reason,
             run_dir=str(record.dir) if record else None,
             detail=detail,

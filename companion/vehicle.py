@@ -31,8 +31,10 @@ MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: 
 ACK_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
              4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}  # fmt: skip
 
-# SERVOn_FUNCTION values for which DO_SET_SERVO works (Disabled, RCPassThru, RCIN1..RCIN16).
-SERVO_FUNCTIONS_FREE = {0, 1, *range(51, 67)}
+# SERVOn_FUNCTION values for which ArduPilot accepts DO_SET_SERVO besides 0 (Disabled):
+# RCPassThru and RCIN1..16. SRV_Channel::output_ch then copies RC input over the commanded
+# PWM every loop, so for a head servo they are a misconfiguration too: only 0 is right.
+SERVO_FUNCTIONS_PASSTHROUGH = {1, *range(51, 67)}
 # EKF_STATUS_REPORT flags a rover needs before it can drive (EKF_STATUS_FLAGS).
 EKF_READY_FLAGS = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_ABS
 _TYPE_MASK_ATTITUDE = 7  # ignore body roll/pitch/yaw rates: q + thrust only
@@ -450,11 +452,17 @@ class Vehicle:
                 f"(= {n}) is an output this board has"
             )
         found[fn_name] = fn
-        if int(fn) not in SERVO_FUNCTIONS_FREE:
+        if int(fn) in SERVO_FUNCTIONS_PASSTHROUGH:
+            raise PreflightError(
+                f"{fn_name} is {int(fn)} (RC pass-through): ArduPilot accepts DO_SET_SERVO on "
+                f"output {n} but overwrites it with RC input every loop, so the head would not "
+                f"hold its sectors. Set {fn_name}=0 (Disabled) for the head servo"
+            )
+        if int(fn) != 0:
             raise PreflightError(
                 f"{fn_name} is {int(fn)}: output {n} is assigned to another function, so "
-                f"DO_SET_SERVO cannot move the head. Set {fn_name}=0 (or 1, 51-66), or set "
-                "head.servo to the output the head servo is wired to"
+                f"DO_SET_SERVO fails ('Channel {n} is already in use'). Set {fn_name}=0, or "
+                "set head.servo to the output the head servo is wired to"
             )
         inst = self.config.sensors.range.sensor_id + 1
         rtype = self.read_param(f"RNGFND{inst}_TYPE")
@@ -483,7 +491,32 @@ class Vehicle:
                 f"{light.presence_timeout_s} s; is the light Lua script installed and "
                 "SCR_ENABLE=1 (see companion/ardupilot)?"
             )
+        self._require_streams()
         return found
+
+    def _require_streams(self) -> None:
+        """The rangefinder and heading streams must flow before the first sweep; a lost
+        SET_MESSAGE_INTERVAL (or its ACK) is re-sent once before this becomes an error."""
+        sensor_id = self.config.sensors.range.sensor_id
+        timeout = self.config.sensors.light.presence_timeout_s
+
+        def flowing() -> bool:
+            return self.sensors.range.latest is not None and "ATTITUDE" in self.last
+
+        if self.wait_until(flowing, timeout):
+            return
+        self.request_streams()
+        if not self.wait_until(flowing, timeout):
+            missing = (
+                "ATTITUDE"
+                if self.sensors.range.latest is not None
+                else (f"DISTANCE_SENSOR id {sensor_id}")
+            )
+            raise PreflightError(
+                f"no {missing} within {timeout} s although requested with "
+                "SET_MESSAGE_INTERVAL: check the rangefinder (RNGFNDn_TYPE, wiring) and "
+                "sensors.range.sensor_id"
+            )
 
     def set_mode(self, mode: int) -> None:
         """DO_SET_MODE with ACK, then confirm from HEARTBEAT custom_mode."""
@@ -522,7 +555,8 @@ class Vehicle:
         self.set_mode(GUIDED)
         self.arm()
         if self.mode != GUIDED:
-            raise ControlLost(f"mode changed to {self.mode} while arming")
+            mode = MODE_NAMES.get(self.mode, self.mode) if self.mode is not None else "unknown"
+            raise ControlLost(f"mode changed to {mode} while arming (pilot or failsafe)")
         self.in_control = True
         self.control_lost_reason = None
         self.set_target(self.heading_deg(), 0.0)

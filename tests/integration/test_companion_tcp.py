@@ -1,0 +1,172 @@
+"""The companion process against `python -m sitl` over real TCP on 127.0.0.1.
+
+Each test starts its own simulator subprocess (the `sitl_server` fixture always stops it) and
+runs `python -m companion` as a subprocess, as a user would. Assertions are on outcomes and
+on the recorded tlog, never on timing.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from companion.humaq import qtables
+
+SPEEDUP = "20"  # sim s per wall s: fast, yet a 150 ms CPU stall cannot starve the keep-alive
+RUN_TIMEOUT_S = 240
+
+
+def companion_cmd(url: str, tmp: Path, name: str, *extra: str) -> list[str]:
+    return [
+        sys.executable, "-m", "companion", "--connect", url, "--qtables",
+        str(tmp / "qtables.npz"), "--run-dir", str(tmp / name), "--goal-threshold", "700",
+        "--max-updates", "200", "--json", *extra,
+    ]  # fmt: skip
+
+
+def run_companion(url: str, tmp: Path, name: str, *extra: str) -> tuple[int, dict, str]:
+    proc = subprocess.run(
+        companion_cmd(url, tmp, name, *extra), capture_output=True, text=True,
+        timeout=RUN_TIMEOUT_S,
+    )  # fmt: skip
+    lines = proc.stdout.strip().splitlines()
+    summary = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {}
+    return proc.returncode, summary, proc.stderr
+
+
+def tlog_messages(path: Path) -> list:
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        out.append(m)
+    return out
+
+
+@pytest.mark.slow
+def test_indoor_run_reaches_goal_then_next_run_starts_from_its_tables(sitl_server, tmp_path):
+    server = sitl_server(mission="indoor", speedup=float(SPEEDUP), seed=1)
+    code, summary, err = run_companion(server.url, tmp_path, "run1")
+    assert code == 0, err
+    assert summary["reached_goal"] is True and summary["end_reason"] == "goal"
+    assert summary["updates"] > 0 and summary["sim_time_s"] > 0
+    run1 = Path(summary["run_dir"])
+    for name in ("run.json", "config.toml", "qtables_initial.npz", "qtables_final.npz",
+                 "mavlink.tlog", "updates.jsonl"):  # fmt: skip
+        assert (run1 / name).exists(), name
+    updates = [json.loads(line) for line in (run1 / "updates.jsonl").read_text().splitlines()]
+    assert len(updates) == summary["updates"]
+    assert {"sweep", "decision", "rewards", "q_changes"} <= set(updates[0])
+    assert json.loads((run1 / "run.json").read_text())["end_reason"] == "goal"
+
+    # The 3 s GUIDED setpoint timeout never fired: no such STATUSTEXT reached the companion.
+    msgs = tlog_messages(run1 / "mavlink.tlog")
+    texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+    assert not [t for t in texts if "target not received" in t], texts
+    assert summary["setpoint_timeouts"] == 0
+    assert any(m.get_type() == "SET_ATTITUDE_TARGET" for m in msgs)
+
+    # Gradual learning: a second run (fresh world) starts from the first run's final tables.
+    server2 = sitl_server(mission="indoor", speedup=float(SPEEDUP), seed=2)
+    code2, summary2, err2 = run_companion(server2.url, tmp_path, "run2", "--max-updates", "3")
+    assert code2 == 0, err2
+    final1, _ = qtables.load_state(run1 / "qtables_final.npz")
+    initial2, _ = qtables.load_state(Path(summary2["run_dir"]) / "qtables_initial.npz")
+    for agent in ("goal", "obstacle", "hunger"):
+        np.testing.assert_array_equal(initial2["agents"][agent]["q"], final1["agents"][agent]["q"])
+    assert initial2["runs_completed"] == final1["runs_completed"] == 1
+    final2, _ = qtables.load_state(tmp_path / "qtables.npz")
+    assert final2["runs_completed"] == 2
+
+
+def test_mode_change_away_from_guided_stops_commanding(sitl_server, tmp_path):
+    server = sitl_server(mission="indoor", speedup=10.0, seed=3)
+    proc = subprocess.Popen(
+        companion_cmd(server.url, tmp_path, "run"), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    gcs = mavutil.mavlink_connection(server.url, source_system=255, source_component=190)
+    try:
+        # Wait until the companion has had the rover in GUIDED and armed for a few heartbeats
+        # (it is sweeping or driving by then), then take it back like a pilot would.
+        deadline = time.monotonic() + 120
+        in_control = 0
+        while time.monotonic() < deadline and in_control < 5:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 4)  # a GCS heartbeat so the link talks to us
+            hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if hb and hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1:
+                in_control = in_control + 1 if hb.custom_mode == 15 and hb.base_mode & 128 else 0
+        if in_control < 5:
+            pytest.fail("the companion never took GUIDED control")
+        gcs.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)  # DO_SET_MODE HOLD
+        out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        gcs.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 1, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["end_reason"] == "loss_of_control"
+    assert "HOLD" in summary["detail"]
+
+    # In the tlog: after the first HEARTBEAT showing HOLD, the companion sent no setpoint and
+    # no command (it did not fight back), only its own heartbeat.
+    msgs = tlog_messages(Path(summary["run_dir"]) / "mavlink.tlog")
+    in_guided = False
+    after: list[str] = []
+    for m in msgs:
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        if src == (1, 1) and m.get_type() == "HEARTBEAT":
+            if m.custom_mode == 15:
+                in_guided = True
+            elif in_guided and not after:
+                after.append("HOLD seen")
+        elif after and src == (1, 191):
+            after.append(m.get_type())
+    assert after and after[0] == "HOLD seen"
+    assert set(after[1:]) <= {"HEARTBEAT"}, after
+    # Tables were saved even though the run was cut short.
+    assert (tmp_path / "qtables.npz").exists()
+
+
+def test_wrong_head_servo_function_is_a_clear_preflight_error(sitl_server, tmp_path):
+    server = sitl_server(extra_args=["--param", "SERVO9_FUNCTION=1"], speedup=20.0)
+    code, summary, err = run_companion(server.url, tmp_path, "run")
+    assert code == 3
+    assert summary["end_reason"] == "preflight_failed"
+    assert "SERVO9_FUNCTION is 1" in err and "Set SERVO9_FUNCTION=0" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "qtables.npz").exists()  # nothing learned, nothing written
+
+
+def test_unreachable_vehicle_and_bad_config_are_one_line_errors(tmp_path):
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion", "--connect", f"tcp:127.0.0.1:{port}",
+         "--run-dir", str(tmp_path / "r"), "--qtables", str(tmp_path / "q.npz")],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 3
+    assert proc.stderr.count("\n") == 1 and "cannot connect" in proc.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[head]\nservo = 'x'\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion", "--config", str(bad)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        f"humaq companion: {bad}: field 'head.servo': expected an integer, got 'x'"
+    )
