@@ -36,6 +36,9 @@ class Head:
         self.position: int | None = None  # last commanded sector (None = unknown)
         self._forward = True
         self._servo_verified = False
+        # (sector, settled-at, light sample, range sample) of the last sweep: the evidence
+        # that every reading was taken after the head had settled
+        self.last_samples: list[tuple[int, float, Sample, Sample]] = []
 
     def pwm_for(self, sector: int) -> int:
         """The calibrated PWM of a sector."""
@@ -74,6 +77,7 @@ class Head:
         v = self.vehicle
         light: list[float] = [0.0] * N_SECTORS
         range_cm: list[float] = [0.0] * N_SECTORS
+        self.last_samples = []
         for sector in self.order():
             settled = self.move_to(sector)
             v.sleep(max(0.0, settled - (v.time_s or 0.0)))
@@ -82,6 +86,7 @@ class Head:
             lux, rng = self._fresh_samples(settled)
             light[sector] = lux.value
             range_cm[sector] = rng.value
+            self.last_samples.append((sector, settled, lux, rng))
         self._forward = not self._forward if self.config.alternate else True
         return Sweep(tuple(light), tuple(range_cm), v.heading_deg(), v.time_s or 0.0)
 
