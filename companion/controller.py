@@ -22,6 +22,7 @@ from companion.link import Link, LinkError, LinkLost
 from companion.record import RunRecord, load_policy, save_policy
 from companion.sensors import Sensors
 from companion.vehicle import (
+    GUIDED,
     CommandFailed,
     ConnectError,
     ControlLost,
@@ -105,6 +106,9 @@ class _Run:
         self.latency_s: list[float] = []
         self.started = False
         self.control_time_s: float | None = None  # vehicle time when control was taken
+        # the decided-but-not-learned step (observation, action record), kept across a
+        # link loss so a resumed run closes it instead of deciding twice
+        self._open: tuple[Observation, dict[str, Any]] | None = None
         self._save_meta = {"seed": config.run.seed}
 
     def _make_vehicle(self, link: Link) -> Vehicle:
@@ -144,10 +148,18 @@ class _Run:
         return Observation(sweep, b.voltage, b.low, b.critical)
 
     def loop(self) -> str:
+        """Run updates until an end condition; resumable after a link loss (see `_open`)."""
         cfg = self.config
-        self.policy.begin_run(cfg.run.run_index)
-        self.started = True
-        obs = self.observe()
+        if not self.started:
+            self.policy.begin_run(cfg.run.run_index)
+            self.started = True
+            obs = self.observe()
+        else:
+            # Resumed after a link loss: a fresh sweep closes the step that was under way
+            # (the action was taken; this is what followed it), or starts afresh.
+            obs = self.observe()
+            if self._open is not None and self._close_step(self._open, obs):
+                return GOAL
         while True:
             if self._goal(obs.sweep):
                 return GOAL
@@ -161,14 +173,22 @@ class _Run:
                 rec = self.policy.learn(obs, False)
                 self._log_update(rec, obs, obs, {"shutdown": True})
                 return HUNGER
-            act = self.act(decision, obs.sweep, wall0)
+            # Open before acting: a link loss during the act still leaves a step to close.
+            self._open = (obs, {"sector": decision.sector, "interrupted": True})
+            self._open = (obs, self.act(decision, obs.sweep, wall0))
             next_obs = self.observe()
-            reached = self._goal(next_obs.sweep)
-            rec = self.policy.learn(next_obs, reached)
-            self._log_update(rec, obs, next_obs, act)
-            obs = next_obs
-            if reached:
+            if self._close_step(self._open, next_obs):
                 return GOAL
+            obs = next_obs
+
+    def _close_step(self, step: tuple[Observation, dict[str, Any]], next_obs: Observation) -> bool:
+        """policy.learn + record for the open step; True if `next_obs` is the goal."""
+        obs, act = step
+        reached = self._goal(next_obs.sweep)
+        rec = self.policy.learn(next_obs, reached)
+        self._open = None
+        self._log_update(rec, obs, next_obs, act)
+        return reached
 
     def _goal(self, sweep: Sweep) -> bool:
         return max(sweep.light) >= self.config.goal.light_threshold
@@ -284,7 +304,10 @@ class _Run:
                 return False
             v = self.vehicle
             v.wait_until(lambda v=v: v.mode is not None, self.config.command.confirm_timeout_s)
-            if v.mode == 15 and v.armed:
+            for problem in v.request_streams():
+                self.on_event(f"warning: {problem}")
+            v.wait_streams()
+            if v.mode == GUIDED and v.armed:
                 v.in_control = True  # still GUIDED and armed: the vehicle was never taken
                 v.hold_position()
                 return True

@@ -491,10 +491,10 @@ class Vehicle:
                 f"{light.presence_timeout_s} s; is the light Lua script installed and "
                 "SCR_ENABLE=1 (see companion/ardupilot)?"
             )
-        self._require_streams()
+        self.wait_streams()
         return found
 
-    def _require_streams(self) -> None:
+    def wait_streams(self) -> None:
         """The rangefinder and heading streams must flow before the first sweep; a lost
         SET_MESSAGE_INTERVAL (or its ACK) is re-sent once before this becomes an error."""
         sensor_id = self.config.sensors.range.sensor_id
