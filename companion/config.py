@@ -70,6 +70,7 @@ class CommandConfig:
     ack_timeout_s: float
     retries: int
     confirm_timeout_s: float
+    failure_text_s: float
     param_timeout_s: float
     param_retries: int
 

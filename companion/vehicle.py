@@ -329,8 +329,13 @@ class Vehicle:
                 return result
         raise CommandFailed(f"{name}: no COMMAND_ACK after {cfg.retries} attempts", None)
 
+    def _collect_failure_texts(self) -> None:
+        """After a refusal: the autopilot's reason (STATUSTEXT) may trail the COMMAND_ACK."""
+        self.sleep(self.config.command.failure_text_s)
+
     def _check(self, result: int, what: str, since_s: float | None) -> None:
         if result != mavlink.MAV_RESULT_ACCEPTED:
+            self._collect_failure_texts()
             raise CommandFailed(
                 f"{what} refused: {ACK_NAMES.get(result, result)} ({self.recent_text(since_s)})",
                 result,
@@ -538,7 +543,7 @@ class Vehicle:
         since = self.time_s
         result = self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,), what="arm")
         if result != mavlink.MAV_RESULT_ACCEPTED:
-            self.wait_until(lambda: False, self.config.command.ack_timeout_s / 3)  # PreArm texts
+            self._collect_failure_texts()
             prearm = [t for ts, _, t in self.statustexts if t.startswith("PreArm") and
                       (since is None or (ts or 0) >= since)]  # fmt: skip
             detail = "; ".join(prearm) or self.recent_text(since)
