@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import collections
 import random
+import struct
 from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -34,6 +35,50 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     ),
 }
 DEFAULT_STREAM_HZ = 1.0  # ArduPilot Rover's SRn_* defaults
+
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+
+
+_FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
+
+
+def _crc16(data: bytes) -> int:
+    """MAVLink's X.25 CRC, as pymavlink computes it."""
+    return _FAST_CRC(data, 0xFFFF) if _FAST_CRC is not None else mav.x25crc(data).crc
+
+
+def _grab_payload(
+    _mav: object, _crc_extra: int, payload: bytes, force_mavlink1: bool = False
+) -> bytes:
+    return payload
+
+
+def payload_of(msg: mav.MAVLink_message) -> bytes:
+    """The message's MAVLink2 payload (trailing zeros trimmed), computed once per message.
+
+    pymavlink's generated `pack()` builds the payload and hands it to `_pack` for framing;
+    shadowing `_pack` on the instance returns the payload, so one telemetry message built per
+    tick is serialised once however many links it goes to.
+    """
+    cached = msg.__dict__.get("_sitl_payload")
+    if cached is None:
+        msg._pack = _grab_payload  # type: ignore[method-assign]
+        payload = msg.pack(None)
+        del msg._pack
+        cached = payload.rstrip(b"\x00") or payload[:1]
+        msg._sitl_payload = cached  # type: ignore[attr-defined]
+    return cached
+
+
+def frame_v2(msg: mav.MAVLink_message, seq: int, sysid: int, compid: int) -> bytes:
+    """An unsigned MAVLink2 frame, byte-identical to pymavlink's `msg.pack(mav)`."""
+    payload = payload_of(msg)
+    msgid = msg.get_msgId()  # not msg.id: some messages have a field called "id"
+    header = _V2_HEADER.pack(
+        253, len(payload), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16
+    )
+    crc = _crc16(header[1:] + payload + bytes((msg.crc_extra,)))
+    return header + payload + crc.to_bytes(2, "little")
 
 
 class Link:
@@ -70,6 +115,7 @@ class Link:
             for i, msgid in enumerate(msgs):
                 self.streams[msgid] = [1.0 / DEFAULT_STREAM_HZ, now + 0.01 * (i + 1)]
         self.param_queue: collections.deque[int] = collections.deque()
+        self.requested: collections.deque[int] = collections.deque()  # REQUEST_MESSAGE ids
 
     # --- streams -----------------------------------------------------------------------------
 
@@ -147,7 +193,10 @@ class Link:
         if self.closed:
             return
         m = self.mav
-        packet = msg.pack(m)
+        if m.signing.sign_outgoing:
+            packet = msg.pack(m)  # pymavlink signs (timestamp, link id, SHA-256)
+        else:
+            packet = frame_v2(msg, m.seq, m.srcSystem, m.srcComponent)
         m.seq = (m.seq + 1) & 0xFF
         if self.faults.active:
             fate = self.faults.outgoing(packet, now)

@@ -8,6 +8,7 @@ given seed and the same client bytes give the same run, bit for bit.
 
 from __future__ import annotations
 
+import collections
 import math
 import random
 from dataclasses import dataclass
@@ -94,6 +95,9 @@ class Simulator:
         self.links: list[Link] = []
         self._link_count = 0
         self._closed_rejected = 0
+        self._texts: collections.deque[mav.MAVLink_message] = collections.deque()
+        self._motor_map_rev = -1
+        self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
         self._faults = cfg.faults
         self._signing_key: bytes | None = (
             bytes.fromhex(cfg.signing.key_hex) if cfg.signing.require else None
@@ -156,6 +160,7 @@ class Simulator:
         """Client bytes on `link`: parsed and handled at once (ArduPilot's update loop)."""
         for msg in link.feed(data, self.time_s):
             self._handle(link, msg)
+        self._flush_texts()
 
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
         ident = self.cfg.identity
@@ -262,44 +267,60 @@ class Simulator:
         """MAV_CMD_REQUEST_MESSAGE: one copy now; FAILED for messages ArduPilot cannot send."""
         if msgid == mav.MAVLINK_MSG_ID_PARAM_VALUE or msgid not in self.telemetry.builders:
             return mav.MAV_RESULT_FAILED
-        msg = self.telemetry.build(msgid)
-        if msg is None:
+        if self.telemetry.build(msgid) is None:
             return mav.MAV_RESULT_FAILED
-        link.send(msg, self.time_s)
+        link.requested.append(msgid)  # sent on the next tick, after the COMMAND_ACK
         return mav.MAV_RESULT_ACCEPTED
 
     # --- bytes out ---------------------------------------------------------------------------
 
     def statustext(self, severity: int, text: str) -> None:
-        """STATUSTEXT to every link that has sent something (as ArduPilot's active channels)."""
-        msg = mav.MAVLink_statustext_message(severity, text.encode("ascii")[:50], 0, 0)
-        for link in self.links:
-            if link.active:
-                link.send(msg, self.time_s)
+        """Queue a STATUSTEXT for every link that has sent something (ArduPilot's active
+        channels). Like ArduPilot's statustext queue it goes out after the COMMAND_ACK of
+        the command that caused it."""
+        self._texts.append(
+            mav.MAVLink_statustext_message(severity, text.encode("ascii")[:50], 0, 0)
+        )
+
+    def _flush_texts(self) -> None:
+        while self._texts:
+            msg = self._texts.popleft()
+            for link in self.links:
+                if link.active and not link.closed:
+                    link.send(msg, self.time_s)
+
+    def _motor_map(self) -> list[tuple[int, int, float, float, float]]:
+        """(output index, function, trim, +span, -span) of motor outputs, per param revision."""
+        p = self.params
+        if self._motor_map_rev != p.revision:
+            self._motor_map_rev = p.revision
+            outputs = []
+            for i in range(len(self.autopilot.servo_pwm)):
+                n = i + 1
+                function = int(p.get(f"SERVO{n}_FUNCTION"))
+                if function in (_THROTTLE_LEFT, _THROTTLE_RIGHT, _THROTTLE, _STEERING):
+                    trim = p.get(f"SERVO{n}_TRIM")
+                    up, down = p.get(f"SERVO{n}_MAX") - trim, trim - p.get(f"SERVO{n}_MIN")
+                    outputs.append((i, function, trim, up, down))
+            self._motor_map_cache = outputs
+        return self._motor_map_cache
 
     def motor_pwm(self) -> list[int]:
         """SERVO_OUTPUT_RAW values: motors from the demands, others as last commanded."""
-        ap, p = self.autopilot, self.params
+        ap = self.autopilot
         out = list(ap.servo_pwm)
         throttle = ap.speed_demand / self.cfg.rover.max_speed_mps if ap.armed else 0.0
-        max_rate = math.radians(p.get("ATC_STR_RAT_MAX"))
+        max_rate = ap._max_rate
         steer = self.body.turn_rate / max_rate if ap.armed and max_rate > 0 else 0.0
-        for i in range(len(out)):
-            function = p.get(f"SERVO{i + 1}_FUNCTION")
-            if function == _THROTTLE_LEFT:
-                x = throttle + steer
-            elif function == _THROTTLE_RIGHT:
-                x = throttle - steer
-            elif function == _THROTTLE:
-                x = throttle
-            elif function == _STEERING:
-                x = steer
-            else:
-                continue
-            x = max(-1.0, min(1.0, x))
-            trim = p.get(f"SERVO{i + 1}_TRIM")
-            span = p.get(f"SERVO{i + 1}_MAX") - trim if x > 0 else trim - p.get(f"SERVO{i + 1}_MIN")
-            out[i] = round(trim + x * span)
+        mix = {
+            _THROTTLE_LEFT: throttle + steer,
+            _THROTTLE_RIGHT: throttle - steer,
+            _THROTTLE: throttle,
+            _STEERING: steer,
+        }
+        for i, function, trim, up, down in self._motor_map():
+            x = max(-1.0, min(1.0, mix[function]))
+            out[i] = round(trim + x * (up if x > 0 else down))
         return out
 
     # --- time --------------------------------------------------------------------------------
@@ -333,6 +354,10 @@ class Simulator:
             self.ekf_ready = True
             self.autopilot.home_xy = (self.body.x, self.body.y)
             self.statustext(mav.MAV_SEVERITY_INFO, "EKF3 IMU0 origin set")
+            home = self.telemetry.build(mav.MAVLINK_MSG_ID_HOME_POSITION)
+            for link in self.links:  # ArduPilot announces a new home on every link
+                if home is not None and not link.closed:
+                    link.send(home, now)
         speed, rate = self.autopilot.demand(dt)
         body = self.body
         body.step(dt, speed, rate, self.terrain, self.world, self._rng_motion)
@@ -355,6 +380,7 @@ class Simulator:
                     round(now * 1000.0) & 0xFFFFFFFF, name, float(self.light_counts)
                 )
 
+        self._flush_texts()
         build = self.telemetry.build
         for link in list(self.links):
             if link.closed:
@@ -366,6 +392,10 @@ class Simulator:
                 link.send(light_msg, now)
             for msgid in link.due_streams(now):
                 msg = build(msgid)
+                if msg is not None:
+                    link.send(msg, now)
+            while link.requested:
+                msg = build(link.requested.popleft())
                 if msg is not None:
                     link.send(msg, now)
             if link.param_queue:

@@ -185,7 +185,7 @@ class Telemetry:
             speed,
             speed,
             int(body.heading_deg) % 360,
-            max(-100, min(100, throttle)),
+            min(100, abs(throttle)),  # ArduPilot sends abs(throttle) (uint16 field)
             sim.geo.alt_mm / 1000.0,
             0.0,
         )

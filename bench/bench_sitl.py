@@ -1,0 +1,230 @@
+"""Simulator throughput figures (printed, never asserted: machines are noisy).
+
+1. Virtual clock, in-process: simulated seconds per wall second with a scripted client that
+   requests the companion's stream rates, keeps a GUIDED setpoint alive, sweeps the head and
+   reads every byte — once reading raw bytes only, once also decoding them with pymavlink (what
+   a companion in the same process pays).
+2. Served over TCP (`python -m sitl` subprocess) with the same scripted client over a real
+   socket: the highest speedup at which the simulator's clock keeps up with wall × speedup and
+   the client receives the streams at the requested rate.
+
+Usage: python bench/bench_sitl.py [--sim-seconds 120] [--speedups 25,50,100,200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import subprocess
+import sys
+import time
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sitl.virtual import VirtualSitl
+
+# the companion's stream requests (companion/defaults.toml [streams]) in Hz
+STREAMS_HZ = {
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mav.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 4.0,
+    mav.MAVLINK_MSG_ID_DISTANCE_SENSOR: 20.0,
+    mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 4.0,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
+}
+SETPOINT_HZ = 4.0
+HEAD_STEP_S = 0.25  # one head sector every 0.25 s: a sweep every 2 s
+
+
+class ScriptedClient:
+    """A companion-shaped traffic generator: heartbeat, streams, setpoints, head sweeps."""
+
+    def __init__(self, decode: bool) -> None:
+        self.mav = mav.MAVLink(None, srcSystem=1, srcComponent=191)
+        self.decode = decode
+        self.received_bytes = 0
+        self.received_msgs = 0
+        self._next_hb = 0.0
+        self._next_sp = 0.0
+        self._next_head = 0.0
+        self._sector = 0
+
+    def _pack(self, msg: mav.MAVLink_message) -> bytes:
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
+
+    def setup(self) -> list[bytes]:
+        out = [self._pack(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3))]
+        for msgid, hz in STREAMS_HZ.items():
+            out.append(
+                self._pack(
+                    mav.MAVLink_command_long_message(
+                        1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, 1e6 / hz, 0, 0, 0, 0, 0
+                    )
+                )
+            )
+        for cmd, p1, p2 in ((176, 1, 15), (400, 1, 0)):  # GUIDED, arm
+            out.append(
+                self._pack(mav.MAVLink_command_long_message(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0))
+            )
+        return out
+
+    def due(self, now: float) -> list[bytes]:
+        out = []
+        if now >= self._next_hb:
+            self._next_hb += 1.0
+            out.append(self._pack(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3)))
+        if now >= self._next_sp:
+            self._next_sp += 1.0 / SETPOINT_HZ
+            yaw = math.radians((now * 10.0) % 360.0)
+            q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            out.append(
+                self._pack(mav.MAVLink_set_attitude_target_message(0, 1, 1, 7, q, 0, 0, 0, 0.1))
+            )
+        if now >= self._next_head:
+            self._next_head += HEAD_STEP_S
+            self._sector = (self._sector + 1) % 8
+            pwm = 1000 + 125 * self._sector
+            out.append(
+                self._pack(mav.MAVLink_command_long_message(1, 1, 183, 0, 9, pwm, 0, 0, 0, 0, 0))
+            )
+        return out
+
+    def consume(self, data: bytes) -> None:
+        self.received_bytes += len(data)
+        if self.decode:
+            msgs = self.mav.parse_buffer(data)
+            if msgs:
+                self.received_msgs += len(msgs)
+
+
+def bench_virtual(sim_seconds: float, decode: bool) -> tuple[float, float, int]:
+    """(sim s per wall s, sim s per CPU s of this process, bytes received)."""
+    sitl = VirtualSitl("indoor", seed=1, config={"sim": {"ekf_warmup_s": 0.0}})
+    ep = sitl.connect()
+    client = ScriptedClient(decode)
+    for pkt in client.setup():
+        ep.write(pkt)
+    t0, c0 = time.perf_counter(), time.process_time()
+    while sitl.time_s < sim_seconds:
+        for pkt in client.due(sitl.time_s):
+            ep.write(pkt)
+        data = ep.read()
+        if data:
+            client.consume(data)
+        else:
+            ep.wait(sitl.tick_s)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ep.close()
+    return sitl.time_s / wall, sitl.time_s / cpu, client.received_bytes
+
+
+LISTEN = re.compile(r"humaq-sitl listening tcp:\S+:(\d+)")
+
+
+def bench_tcp(speedup: float, sim_seconds: float) -> tuple[float, float, float]:
+    """(achieved sim s / wall s, DISTANCE_SENSOR rate seen in sim Hz, final clock lag s)."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl",
+            "--listen",
+            "tcp:127.0.0.1:0",
+            "--speedup",
+            str(speedup),
+            "--ekf-warmup",
+            "0",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = int(LISTEN.match(proc.stdout.readline()).group(1))  # type: ignore[union-attr]
+        conn = mavutil.mavlink_connection(
+            f"tcp:127.0.0.1:{port}", source_system=1, source_component=191
+        )
+        client = ScriptedClient(decode=True)
+        for pkt in client.setup():
+            conn.write(pkt)
+        first_ms = last_ms = None
+        n_dist = 0
+        t0 = time.perf_counter()
+        while True:
+            msg = conn.recv_match(blocking=True, timeout=0.01)
+            if msg is None:
+                continue
+            mtype = msg.get_type()
+            if mtype == "SYSTEM_TIME" or mtype == "DISTANCE_SENSOR":
+                t_ms = msg.time_boot_ms
+                if first_ms is None:
+                    first_ms = t_ms
+                last_ms = t_ms
+                now = t_ms / 1000.0
+                for pkt in client.due(now):
+                    conn.write(pkt)
+                if mtype == "DISTANCE_SENSOR":
+                    n_dist += 1
+                if (last_ms - first_ms) / 1000.0 >= sim_seconds:
+                    break
+        wall = time.perf_counter() - t0
+        conn.close()
+        sim_span = (last_ms - first_ms) / 1000.0
+        lag = sim_span - wall * speedup
+        return sim_span / wall, n_dist / sim_span, lag
+    finally:
+        proc.send_signal(2)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--sim-seconds", type=float, default=120.0)
+    ap.add_argument("--tcp-sim-seconds", type=float, default=60.0)
+    ap.add_argument("--speedups", default="25,50,100,150,200,300")
+    ap.add_argument("--skip-tcp", action="store_true")
+    args = ap.parse_args()
+
+    for decode in (False, True):
+        rate, cpu_rate, nbytes = bench_virtual(args.sim_seconds, decode=decode)
+        what = "client decodes" if decode else "raw bytes read"
+        print(
+            f"virtual clock, {what}: {rate:8.0f} sim s / wall s, {cpu_rate:8.0f} sim s / CPU s "
+            f"({nbytes / args.sim_seconds:.0f} B per sim s)"
+        )
+
+    if args.skip_tcp:
+        return 0
+    best = None
+    for speedup in (float(s) for s in args.speedups.split(",")):
+        achieved, dist_hz, lag = bench_tcp(speedup, args.tcp_sim_seconds)
+        ok = (
+            achieved >= 0.95 * speedup
+            and dist_hz >= 0.95 * STREAMS_HZ[mav.MAVLINK_MSG_ID_DISTANCE_SENSOR]
+        )
+        print(
+            f"tcp speedup {speedup:6.0f}x: achieved {achieved:7.1f} sim s / wall s, "
+            f"DISTANCE_SENSOR {dist_hz:5.1f} Hz (sim), {'kept up' if ok else 'FELL BEHIND'}"
+        )
+        if ok:
+            best = speedup
+        else:
+            break
+    print(f"tcp: highest speedup sustained: {best if best is not None else 'none'}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
