@@ -1,0 +1,40 @@
+"""`humaq demo` end to end: simulator subprocess + companion over TCP, tables kept between demos."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def demo(tmp: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mission", "demo", "--dir", str(tmp), "--speedup", "20",
+         "--max-updates", "3", "--json", *extra],
+        capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+
+
+def test_demo_runs_and_a_second_demo_continues_learning(tmp_path):
+    first = demo(tmp_path)
+    assert first.returncode == 0, first.stderr
+    lines = first.stdout.strip().splitlines()
+    summary = json.loads(lines[-1])
+    assert summary["end_reason"] in ("update_limit", "goal")
+    assert summary["updates"] >= 1
+    assert "(fresh)" in lines[0]
+    assert sum(1 for line in lines if "| #" in line) == summary["updates"]  # one line each
+    assert any(line.startswith("run ended:") and "run record:" in line for line in lines)
+    assert Path(summary["run_dir"], "mavlink.tlog").stat().st_size > 0
+    assert (tmp_path / "qtables.npz").exists()
+
+    second = demo(tmp_path)
+    assert second.returncode == 0, second.stderr
+    assert "(continuing)" in second.stdout.splitlines()[0]
+
+
+def test_demo_unknown_mission_is_a_one_line_error(tmp_path):
+    proc = demo(tmp_path, "--mission", "no_such_mission")
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("humaq demo:") and proc.stderr.count("\n") == 1
