@@ -42,6 +42,7 @@ class IdentitySection:
 class RoverSection:
     frame: str
     body_radius_m: float
+    contact_release_m: float
     max_speed_mps: float
     wheelbase_m: float
     max_steer_deg: float

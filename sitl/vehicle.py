@@ -75,7 +75,10 @@ class RoverBody:
                 self.contacts += 1
                 self.in_contact = True
             return
-        self.in_contact = False
+        if self.in_contact and not world.collides(
+            nx, ny, cfg.body_radius_m + cfg.contact_release_m
+        ):
+            self.in_contact = False  # clear by a margin: grinding along a wall is one contact
         self.distance_m += abs(v) * dt
         self.x, self.y = nx, ny
 
