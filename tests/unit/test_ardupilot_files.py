@@ -107,3 +107,48 @@ def test_parm_file_sets_what_the_companion_checks():
     assert values["FS_ACTION"] == 2  # Hold
     assert values["SERIAL2_PROTOCOL"] == 2  # MAVLink2
     assert all(len(name) <= 16 for name in values)  # MAVLink param_id is 16 chars
+
+
+SITL_LAMP_BINDINGS = """
+rover = {north = 0, east = 0, yaw = 0}
+servo_pwm = {}
+function _vec(x, y) return {x = function(self) return x end, y = function(self) return y end} end
+function _loc(n, e)
+  return {n = n, e = e, get_distance_NE = function(self, other)
+    return _vec(other.n - self.n, other.e - self.e) end}
+end
+ahrs = {
+  get_location = function(self) return _loc(rover.north, rover.east) end,
+  get_home = function(self) return _loc(0, 0) end,
+  get_yaw = function(self) return rover.yaw end,
+}
+SRV_Channels = {get_output_pwm_chan = function(self, chan) return servo_pwm[chan] end}
+"""
+
+
+def _sitl_lamp(lua):
+    lua.execute(BINDINGS)
+    lua.execute(SITL_LAMP_BINDINGS)
+    return lua.execute((ARDUPILOT_DIR / "sitl_light.lua").read_text())
+
+
+def test_sitl_lamp_reads_bright_toward_the_lamp_and_ambient_away():
+    lua = lua53.LuaRuntime(unpack_returned_tuples=True)
+    fn, delay_ms = _sitl_lamp(lua)
+    g = lua.globals()
+    assert delay_ms == 1000 // 20
+    # rover 2 m south of the lamp (lamp at N4 E2 by default), facing north, head at the bow
+    g.rover.north, g.rover.east, g.rover.yaw = 2.0, 2.0, 0.0
+    g.servo_pwm[8] = 1000
+    fn()
+    toward = g.sent[len(g.sent)][2]
+    assert toward == pytest.approx(40 + 600 / 4)
+    # head turned to sector 4 (180 deg, PWM 1500): the lamp is behind the sensor
+    g.servo_pwm[8] = 1500
+    fn()
+    assert g.sent[len(g.sent)][2] == pytest.approx(40)
+    # head at sector 2 (90 deg) with the rover facing west (yaw -90 deg): sensor points north again
+    g.servo_pwm[8] = 1250
+    g.rover.yaw = -3.141592653589793 / 2
+    fn()
+    assert g.sent[len(g.sent)][2] == pytest.approx(toward)
