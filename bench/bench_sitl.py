@@ -216,7 +216,8 @@ def main() -> int:
         )
         print(
             f"tcp speedup {speedup:6.0f}x: achieved {achieved:7.1f} sim s / wall s, "
-            f"DISTANCE_SENSOR {dist_hz:5.1f} Hz (sim), {'kept up' if ok else 'FELL BEHIND'}"
+            f"DISTANCE_SENSOR {dist_hz:5.1f} Hz (sim), clock lag {lag:+.2f} s, "
+            f"{'kept up' if ok else 'FELL BEHIND'}"
         )
         if ok:
             best = speedup

@@ -1,0 +1,156 @@
+"""Mission files and configuration: embedded set, layouts, and errors that say what is wrong."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sitl.config import ConfigError, load_config
+from sitl.environments import list_environments
+from sitl.missions import MissionError, list_missions, load_mission
+from sitl.virtual import VirtualSitl
+
+SIX = {
+    "indoor",
+    "grassland",
+    "sandy_river_bank",
+    "concrete",
+    "laterite_tableland",
+    "concrete_night",
+}
+
+GOOD = """
+name = "tiny"
+environment = "indoor"
+[arena]
+x_min = -1.0
+x_max = 5.0
+y_min = -2.0
+y_max = 2.0
+[start]
+x = 0.0
+y = 0.0
+heading_deg = 0.0
+[[lamps]]
+x = 4.0
+y = 0.0
+intensity = 200.0
+[[obstacles]]
+kind = "circle"
+x = 2.0
+y = 1.0
+radius = 0.3
+[goal]
+light_threshold = 600.0
+radius_m = 0.6
+[limits]
+max_updates = 50
+"""
+
+
+def write(tmp_path, text: str):
+    p = tmp_path / "m.toml"
+    p.write_text(text)
+    return p
+
+
+def test_embedded_missions_cover_the_six_environments_and_traps():
+    names = set(list_missions())
+    assert SIX <= names and {"trap_slit", "cul_de_sac"} <= names
+    assert set(list_environments()) == SIX
+    for name in names:
+        m = load_mission(name)
+        assert m.name == name
+        lamp_d = math.hypot(m.lamps[0].x - m.start.x, m.lamps[0].y - m.start.y)
+        assert 3.0 <= lamp_d <= 6.0, (name, lamp_d)  # tens of 0.2-0.6 m updates
+        assert m.goal.radius_m < lamp_d and m.limits.max_updates >= 100
+
+
+def test_environments_differ_as_the_paper_s_terrains():
+    env = {n: load_mission(n).environment for n in SIX}
+    assert env["concrete"].traction > env["grassland"].traction > env["sandy_river_bank"].traction
+    assert env["concrete_night"].ambient_counts < env["indoor"].ambient_counts
+    assert env["concrete_night"].ambient_counts < env["concrete"].ambient_counts
+    assert env["laterite_tableland"].heading_noise_dps > env["concrete"].heading_noise_dps
+
+
+def test_goal_threshold_is_reachable_inside_the_goal_radius():
+    for name in SIX:
+        sitl = VirtualSitl(name)
+        m, sim = sitl.mission, sitl.sim
+        lamp = m.lamps[0]
+        at_radius = sim.light_sensor.lamp_counts(sim.world, lamp.x - m.goal.radius_m, lamp.y, 0.0)
+        reading = m.environment.ambient_counts + at_radius
+        assert reading >= m.goal.light_threshold, name  # the companion can see the goal
+
+
+def test_trap_slit_shows_the_light_but_blocks_the_rover():
+    sitl = VirtualSitl("trap_slit")
+    world, lamp = sitl.sim.world, sitl.mission.lamps[0]
+    assert not world.line_blocked(0.0, 0.0, lamp.x, lamp.y)  # light through the slit
+    assert world.collides(2.5, 0.0, sitl.sim.cfg.rover.body_radius_m)  # rover does not fit
+    assert not world.collides(2.5, 2.2, sitl.sim.cfg.rover.body_radius_m)  # round the end
+
+
+def test_cul_de_sac_glass_passes_light_and_sound_stops():
+    sitl = VirtualSitl("cul_de_sac")
+    world, lamp = sitl.sim.world, sitl.mission.lamps[0]
+    assert not world.line_blocked(2.5, 0.0, lamp.x, lamp.y)  # inside the pocket, light visible
+    assert world.ray_distance(2.5, 0.0, 0.0, 2.55) == pytest.approx(0.5)  # glass echoes
+    assert world.collides(2.95, 0.0, 0.15)
+
+
+def test_mission_file_by_path_with_environment_override(tmp_path):
+    text = GOOD.replace('environment = "indoor"', "")
+    text += '[environment]\nbase = "grassland"\nambient_counts = 10.0\n'
+    m = load_mission(write(tmp_path, text))
+    assert m.environment.traction == load_mission("grassland").environment.traction
+    assert m.environment.ambient_counts == 10.0
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "expected"),
+    [
+        (("radius = 0.3", 'radius = "big"'), "obstacles[0].radius", "a number"),
+        (('kind = "circle"', 'kind = "blob"'), "obstacles[0].kind", "'circle', 'box' or 'wall'"),
+        (("max_updates = 50", "max_updates = 0"), "limits.max_updates", "a positive integer"),
+        (("heading_deg = 0.0", "heading_deg = 400.0"), "start.heading_deg", "[0.0, 360.0]"),
+        (("x = 4.0\ny = 0.0\nintensity", "x = 40.0\ny = 0.0\nintensity"), "lamps[0]", "inside"),
+        (("light_threshold = 600.0", "light_threshold = 600.0\ncolour = 1"), "goal", "unknown"),
+        (('environment = "indoor"', 'environment = "moon"'), "environment", "one of"),
+        (("x = 0.0\ny = 0.0\nheading", "x = 2.0\ny = 1.0\nheading"), "start", "clear of"),
+    ],
+)
+def test_mission_errors_name_file_field_and_expectation(tmp_path, change, field, expected):
+    path = write(tmp_path, GOOD.replace(*change, 1))
+    with pytest.raises(MissionError) as err:
+        load_mission(path)
+    text = str(err.value)
+    assert str(path) in text and field in text and expected in text
+
+
+def test_mission_missing_table_bad_toml_and_unknown_name(tmp_path):
+    with pytest.raises(MissionError, match=r"missing table \[goal\]"):
+        load_mission(write(tmp_path, GOOD.split("[goal]")[0]))
+    with pytest.raises(MissionError, match="not valid TOML"):
+        load_mission(write(tmp_path, "name = "))
+    with pytest.raises(MissionError, match="expected a path or one of"):
+        load_mission("atlantis")
+
+
+def test_config_overrides_and_errors(tmp_path):
+    cfg = load_config(overrides={"rover": {"frame": "ackermann"}, "params": {"WP_SPEED": 3.0}})
+    assert cfg.rover.frame == "ackermann" and cfg.params["WP_SPEED"] == 3.0
+    with pytest.raises(ConfigError, match="rover.frame"):
+        load_config(overrides={"rover": {"frame": "tank"}})
+    with pytest.raises(ConfigError, match="unknown section or key"):
+        load_config(overrides={"rover": {"wheels": 6}})
+    with pytest.raises(ConfigError, match="sim.tick_s: expected float"):
+        load_config(overrides={"sim": {"tick_s": "fast"}})
+    with pytest.raises(ConfigError, match="64 hex digits"):
+        load_config(overrides={"signing": {"key_hex": "abc"}})
+    bad = tmp_path / "c.toml"
+    bad.write_text("[battery]\nocv_curve = [[0.5, 3.0], [0.1, 4.0]]\n")
+    with pytest.raises(ConfigError, match="increasing x"):
+        load_config(bad)
