@@ -57,7 +57,7 @@ def write(tmp_path, text: str):
 
 def test_embedded_missions_cover_the_six_environments_and_traps():
     names = set(list_missions())
-    assert SIX <= names and {"trap_slit", "cul_de_sac"} <= names
+    assert names >= SIX and {"trap_slit", "cul_de_sac"} <= names
     assert set(list_environments()) == SIX
     for name in names:
         m = load_mission(name)
@@ -142,11 +142,11 @@ def test_mission_missing_table_bad_toml_and_unknown_name(tmp_path):
 def test_config_overrides_and_errors(tmp_path):
     cfg = load_config(overrides={"rover": {"frame": "ackermann"}, "params": {"WP_SPEED": 3.0}})
     assert cfg.rover.frame == "ackermann" and cfg.params["WP_SPEED"] == 3.0
-    with pytest.raises(ConfigError, match="rover.frame"):
+    with pytest.raises(ConfigError, match=r"rover\.frame"):
         load_config(overrides={"rover": {"frame": "tank"}})
     with pytest.raises(ConfigError, match="unknown section or key"):
         load_config(overrides={"rover": {"wheels": 6}})
-    with pytest.raises(ConfigError, match="sim.tick_s: expected float"):
+    with pytest.raises(ConfigError, match=r"sim\.tick_s: expected float"):
         load_config(overrides={"sim": {"tick_s": "fast"}})
     with pytest.raises(ConfigError, match="64 hex digits"):
         load_config(overrides={"signing": {"key_hex": "abc"}})
