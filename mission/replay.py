@@ -19,9 +19,11 @@ head sweeps seen in it (`mission.replay_telemetry`).
 
 from __future__ import annotations
 
+import bisect
 import json
 import time
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,8 +46,9 @@ from companion.link import Identity
 from mission import replay_telemetry
 from mission.replay_link import ReplayLink
 from mission.replay_settings import ReplaySettings, load_settings
+from mission.replay_telemetry import Telemetry, TelemetryBuilder
 from mission.replay_verify import NOT_COMPARED, Mismatch, compare_commands, compare_tables
-from mission.tlog_reader import Damage, TlogError, read_tlog
+from mission.tlog_reader import Damage, TlogError, TlogReader
 
 TLOG_NAME = "mavlink.tlog"
 CONFIG_NAME = "config.toml"
@@ -113,14 +116,13 @@ class WhatIfDiff:
 class ReplayResult:
     source: str
     mode: str  # "verify", "replay" or "telemetry"
-    messages: int
-    incoming: int
-    outgoing: int
-    skipped_bytes: int
-    damage: list[Damage]
-    read_s: float
-    replay_s: float
-    telemetry: replay_telemetry.Telemetry
+    messages: int = 0
+    incoming: int = 0
+    outgoing: int = 0
+    skipped_bytes: int = 0
+    damage: list[Damage] = field(default_factory=list)
+    elapsed_s: float = 0.0  # reading the log and re-running the controller, one pass
+    telemetry: Telemetry = field(default_factory=Telemetry)
     steps: list[Step] = field(default_factory=list)
     summary: RunSummary | None = None
     recorded_end_reason: str | None = None
@@ -139,8 +141,7 @@ class ReplayResult:
 
     @property
     def messages_per_s(self) -> float:
-        elapsed = self.read_s + self.replay_s
-        return self.messages / elapsed if elapsed > 0 else 0.0
+        return self.messages / self.elapsed_s if self.elapsed_s > 0 else 0.0
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -159,8 +160,7 @@ class ReplayResult:
                 {"offset": d.offset, "length": d.length, "reason": d.reason} for d in self.damage
             ],
             "messages_per_s": round(self.messages_per_s, 1),
-            "read_s": round(self.read_s, 4),
-            "replay_s": round(self.replay_s, 4),
+            "elapsed_s": round(self.elapsed_s, 4),
             "end_reason": self.summary.end_reason if self.summary else None,
             "recorded_end_reason": self.recorded_end_reason,
             "sweeps_seen": len(self.telemetry.sweeps),
@@ -263,7 +263,7 @@ class RecordingPolicy:
 
     def decide(self, obs: Observation) -> Decision:
         decision = self.inner.decide(obs)
-        self._open = (obs, decision, _commands_sent(self.link))
+        self._open = (obs, decision, self.link.commands_sent)
         return decision
 
     def learn(self, next_obs: Observation, reached_goal: bool) -> UpdateRecord:
@@ -282,10 +282,6 @@ class RecordingPolicy:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.inner.load_state_dict(state)
-
-
-def _commands_sent(link: ReplayLink) -> int:
-    return sum(1 for s in link.sent if s.msg.get_type() not in NOT_COMPARED)
 
 
 def build_policy(config: CompanionConfig, state: dict[str, Any] | None) -> HuMAQ:
@@ -341,61 +337,94 @@ def replay_path(
     autopilot = (ident.target_sysid, ident.target_compid)
 
     t0 = time.perf_counter()
+    reader = TlogReader(
+        inputs.tlog,
+        msg_ids=None if inputs.can_rerun else TELEMETRY_MSG_IDS,
+        settings=settings.reader,
+    )
+    tap = _LogTap(reader, TelemetryBuilder(_head(inputs.config), companion, autopilot), ident)
+    result = ReplayResult(source=str(source), mode="telemetry")
+    result.recorded_end_reason = inputs.run_json.get("end_reason")
+    if inputs.can_rerun and tap.has_messages():
+        assert inputs.config is not None
+        link = ReplayLink(tap.incoming, ident)
+        policy = RecordingPolicy(build_policy(inputs.config, inputs.initial_state), link)
+        result.initial_tables = policy.inner.tables()
+        result.summary = run_mission(link, inputs.config, policy)
+        result.steps = policy.steps
+        result.final_tables = policy.inner.tables()
+        result.mode = "replay"
+    tap.drain()  # the rest of the log: telemetry and commands after the controller stopped
     try:
-        records, stats = read_tlog(
-            inputs.tlog,
-            msg_ids=None if inputs.can_rerun else TELEMETRY_MSG_IDS,
-            settings=settings.reader,
-        )
+        reader.check_found_frames()
     except TlogError as exc:
         raise ReplayError(str(exc)) from None
-    incoming = [r.message for r in records if r.source == autopilot]
-    outgoing = [r.message for r in records if r.source == companion]
-    read_s = time.perf_counter() - t0
-
-    result = ReplayResult(
-        source=str(source),
-        mode="telemetry",
-        messages=stats.messages + stats.filtered,
-        incoming=len(incoming),
-        outgoing=len(outgoing),
-        skipped_bytes=stats.skipped_bytes,
-        damage=list(stats.damage),
-        read_s=read_s,
-        replay_s=0.0,
-        telemetry=replay_telemetry.extract(records, _head(inputs.config), companion, autopilot),
-        recorded_end_reason=inputs.run_json.get("end_reason"),
-    )
+    result.elapsed_s = time.perf_counter() - t0
+    stats = reader.stats
+    result.telemetry = tap.builder.finish()
+    result.messages = stats.messages + stats.filtered
+    result.incoming, result.outgoing = result.telemetry.incoming, result.telemetry.outgoing
+    result.skipped_bytes = stats.skipped_bytes
+    result.damage = list(stats.damage)
     if stats.damage:
         result.notes.append(
             f"log damaged: {stats.skipped_bytes} bytes skipped in {len(stats.damage)} region(s)"
         )
-    if not inputs.can_rerun:
+    if result.mode == "telemetry":
         result.notes.append(
             "no configuration: telemetry and head sweeps only (give --config [--qtables] to "
             "re-run the controller on this log)"
         )
         return result
-
-    t1 = time.perf_counter()
-    assert inputs.config is not None
-    link = ReplayLink(incoming, ident)
-    policy = RecordingPolicy(build_policy(inputs.config, inputs.initial_state), link)
-    result.initial_tables = policy.inner.tables()
-    result.summary = run_mission(link, inputs.config, policy)
-    result.steps = policy.steps
-    result.final_tables = policy.inner.tables()
-    result.replay_s = time.perf_counter() - t1
-    result.mode = "replay"
     if inputs.initial_state is None:
         result.notes.append("no initial tables: replayed from the seeded fresh table")
-
     if verify:
         result.mode = "verify"
-        _verify(result, inputs, outgoing, link, policy, settings)
+        _verify(result, inputs, tap.outgoing, link, policy, settings)
     if what_if:
         _what_if(result, inputs, qtables, config)
     return result
+
+
+class _LogTap:
+    """One pass over the log: every record feeds the telemetry, the companion's commands are
+    kept for --verify, and the autopilot's messages go to the replayed controller on demand
+    (so a long log is never held in memory as message objects)."""
+
+    def __init__(self, reader: TlogReader, builder: TelemetryBuilder, ident: Identity) -> None:
+        self.builder = builder
+        self.outgoing: list[Any] = []
+        self._reader = reader
+        self._companion = (ident.sysid, ident.compid)
+        self._autopilot = (ident.target_sysid, ident.target_compid)
+        self._first: Any = None
+        self._gen = self._incoming()
+
+    def _incoming(self) -> Iterator[Any]:
+        add, keep = self.builder.add, self.outgoing.append
+        companion, autopilot = self._companion, self._autopilot
+        for rec in self._reader:
+            add(rec)
+            if rec.source == autopilot:
+                yield rec.message
+            elif rec.source == companion:
+                keep(rec.message)
+
+    def has_messages(self) -> bool:
+        """Whether the log holds any autopilot message (peeks at the first one)."""
+        self._first = next(self._gen, None)
+        return self._first is not None
+
+    @property
+    def incoming(self) -> Iterator[Any]:
+        if self._first is not None:
+            yield self._first
+            self._first = None
+        yield from self._gen
+
+    def drain(self) -> None:
+        for _ in self._gen:
+            pass
 
 
 def _head(config: CompanionConfig | None) -> replay_telemetry.HeadSettings:
@@ -420,7 +449,7 @@ def _verify(
     recorded = [m for m in outgoing if m.get_type() not in NOT_COMPARED]
     replayed = [s.msg for s in link.sent if s.msg.get_type() not in NOT_COMPARED]
     bounds = [s.sends_before for s in result.steps]
-    update_of = [sum(1 for b in bounds if b <= i) for i in range(len(replayed))]
+    update_of = [bisect.bisect_right(bounds, i) for i in range(len(replayed))]
     result.commands_compared = min(len(recorded), len(replayed))
     result.mismatches.extend(compare_commands(recorded, replayed, update_of, vs.float_tolerance))
     result.mismatches.extend(_compare_updates(inputs.recorded_updates, result.steps, vs))

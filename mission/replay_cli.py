@@ -94,7 +94,7 @@ def report_lines(result: ReplayResult, *, per_update: bool, max_mismatches: int)
             )
     lines += [f"  note: {n}" for n in result.notes]
     lines.append(
-        f"  {result.messages} messages in {result.read_s + result.replay_s:.2f} s "
+        f"  {result.messages} messages in {result.elapsed_s:.2f} s "
         f"({result.messages_per_s:.0f} msg/s)"
     )
     return lines

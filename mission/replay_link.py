@@ -9,11 +9,12 @@ ended too if it was cut off.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from companion.link import Identity, Link, LinkLost, MAVLinkMessage
+from mission.replay_verify import NOT_COMPARED
 
 
 class ReplayEnded(LinkLost):
@@ -32,34 +33,29 @@ class ReplayLink(Link):
     """A Link over recorded incoming messages; see the module docstring."""
 
     def __init__(
-        self, incoming: Sequence[MAVLinkMessage], identity: Identity | None = None
+        self, incoming: Iterable[MAVLinkMessage], identity: Identity | None = None
     ) -> None:
         super().__init__(identity)
-        self._incoming = incoming
+        self._incoming = iter(incoming)
         self.delivered = 0
         self.sent: list[SentMessage] = []
+        self.commands_sent = 0  # sent messages other than the (wall-clock) HEARTBEAT
 
     def recv(self, timeout_s: float) -> MAVLinkMessage | None:
         """The next recorded message; the wait is irrelevant (the log is all there)."""
-        if self.delivered >= len(self._incoming):
+        msg = next(self._incoming, None)
+        if msg is None:
             raise ReplayEnded(f"end of the recorded log after {self.delivered} messages")
-        msg = self._incoming[self.delivered]
         self.delivered += 1
-        counters = self.counters
-        counters.received += 1
-        counters.bytes_received += len(msg.get_msgbuf())
-        mtype = msg.get_type()
-        counters.by_type[mtype] = counters.by_type.get(mtype, 0) + 1
+        self.counters.received += 1
         return msg
 
     def send(self, msg: MAVLinkMessage) -> None:
         """Encode like a live link (sequence numbers, signing) and keep the message."""
         super().send(msg)
         self.sent.append(SentMessage(msg, self.delivered))
-
-    @property
-    def remaining(self) -> int:
-        return len(self._incoming) - self.delivered
+        if msg.get_type() not in NOT_COMPARED:
+            self.commands_sent += 1
 
     def _write(self, data: bytes) -> None:
         pass  # nothing is on the other end: the captured message is the record

@@ -12,6 +12,7 @@ import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from pymavlink import mavextra, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -131,82 +132,128 @@ class _SweepBuilder:
             self._emit()
 
 
+class TelemetryBuilder:
+    """Collects `Telemetry` one record at a time, so replay reads the log in one pass."""
+
+    def __init__(
+        self, head: HeadSettings, companion: tuple[int, int], autopilot: tuple[int, int] = (1, 1)
+    ) -> None:
+        self.head = head
+        self.companion = companion
+        self.autopilot = autopilot
+        self.tel = Telemetry()
+        self._sweeps = _SweepBuilder(head)
+        self._t = 0.0
+        self._origin: tuple[float, float] | None = None
+        self._have_local = False
+        self._last_mode: tuple[str, bool] | None = None
+        self._incoming = {
+            "LOCAL_POSITION_NED": self._local_position,
+            "GLOBAL_POSITION_INT": self._global_position,
+            "HEARTBEAT": self._heartbeat,
+            "SYS_STATUS": self._sys_status,
+            "NAMED_VALUE_FLOAT": self._named_value,
+            "DISTANCE_SENSOR": self._distance,
+            "COMMAND_ACK": self._ack,
+            "STATUSTEXT": self._statustext,
+        }
+
+    def add(self, rec: TlogRecord) -> None:
+        """Take one record: autopilot messages are incoming, the companion's outgoing."""
+        msg = rec.message
+        mtype = msg.get_type()
+        tel = self.tel
+        if rec.source == self.companion:
+            tel.outgoing += 1
+            tel.counts_out[mtype] += 1
+            if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
+                if int(msg.param1) == self.head.servo:
+                    tel.servo_commands.append((self._t, int(msg.param2)))
+                    self._sweeps.command(msg.param2)
+            elif mtype in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
+                tel.setpoints.append((self._t, mtype))
+            return
+        if rec.source != self.autopilot:
+            tel.other_sources += 1
+            return
+        tel.incoming += 1
+        tel.counts_in[mtype] += 1
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self._t = boot_ms / _MS_PER_S
+            if tel.first_time_s is None:
+                tel.first_time_s = self._t
+            tel.last_time_s = self._t
+        handler = self._incoming.get(mtype)
+        if handler is not None:
+            handler(msg)
+
+    def finish(self) -> Telemetry:
+        self._sweeps.finish()
+        self.tel.sweeps = self._sweeps.sweeps
+        return self.tel
+
+    def _local_position(self, msg: Any) -> None:
+        tel = self.tel
+        if not self._have_local:
+            tel.positions.clear()  # the world frame wins over the GPS-derived one
+            self._have_local = True
+        tel.positions.append((self._t, msg.x, msg.y))
+        tel.positions_source = "LOCAL_POSITION_NED"
+
+    def _global_position(self, msg: Any) -> None:
+        tel = self.tel
+        if msg.hdg != _UNKNOWN_MV:
+            tel.headings.append((self._t, msg.hdg / _CDEG_PER_DEG))
+        if not self._have_local and (msg.lat or msg.lon):
+            lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+            self._origin = self._origin or (lat, lon)
+            tel.positions.append((self._t, *_local_xy(*self._origin, lat, lon)))
+            tel.positions_source = "GLOBAL_POSITION_INT"
+
+    def _heartbeat(self, msg: Any) -> None:
+        state = (
+            _MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}"),
+            bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+        )
+        if state != self._last_mode:
+            self.tel.modes.append((self._t, *state))
+            self._last_mode = state
+
+    def _sys_status(self, msg: Any) -> None:
+        if msg.voltage_battery not in (0, _UNKNOWN_MV):
+            self.tel.battery_v.append((self._t, msg.voltage_battery / _MV_PER_V))
+
+    def _named_value(self, msg: Any) -> None:
+        name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
+        if name.rstrip("\x00") == self.head.light_name:
+            self.tel.light.append((self._t, float(msg.value)))
+            self._sweeps.light(self._t, float(msg.value))
+
+    def _distance(self, msg: Any) -> None:
+        if msg.id == self.head.range_sensor_id:
+            self.tel.range_cm.append((self._t, float(msg.current_distance)))
+            self._sweeps.range(self._t, float(msg.current_distance))
+
+    def _ack(self, msg: Any) -> None:
+        self.tel.acks[(msg.command, msg.result)] += 1
+
+    def _statustext(self, msg: Any) -> None:
+        text = msg.text.decode() if isinstance(msg.text, bytes) else msg.text
+        self.tel.statustext.append((self._t, text.rstrip("\x00")))
+
+
 def extract(
     records: Iterable[TlogRecord],
     head: HeadSettings,
     companion: tuple[int, int],
     autopilot: tuple[int, int] = (1, 1),
 ) -> Telemetry:
-    """Telemetry of a log: autopilot messages are incoming, `companion`'s are outgoing."""
-    tel = Telemetry()
-    sweeps = _SweepBuilder(head)
-    t = 0.0
-    origin: tuple[float, float] | None = None
-    have_local = False
-    last_mode: tuple[str, bool] | None = None
+    """Telemetry of a whole log (see TelemetryBuilder)."""
+    builder = TelemetryBuilder(head, companion, autopilot)
     for rec in records:
-        msg = rec.message
-        mtype = msg.get_type()
-        if rec.source == companion:
-            tel.outgoing += 1
-            tel.counts_out[mtype] += 1
-            if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
-                if int(msg.param1) == head.servo:
-                    tel.servo_commands.append((t, int(msg.param2)))
-                    sweeps.command(msg.param2)
-            elif mtype in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
-                tel.setpoints.append((t, mtype))
-            continue
-        if rec.source != autopilot:
-            tel.other_sources += 1
-            continue
-        tel.incoming += 1
-        tel.counts_in[mtype] += 1
-        boot_ms = getattr(msg, "time_boot_ms", None)
-        if boot_ms is not None:
-            t = boot_ms / _MS_PER_S
-            tel.first_time_s = t if tel.first_time_s is None else tel.first_time_s
-            tel.last_time_s = t
-        if mtype == "LOCAL_POSITION_NED":
-            if not have_local:
-                tel.positions.clear()  # the world frame wins over the GPS-derived one
-                have_local = True
-            tel.positions.append((t, msg.x, msg.y))
-            tel.positions_source = mtype
-        elif mtype == "GLOBAL_POSITION_INT":
-            if msg.hdg != _UNKNOWN_MV:
-                tel.headings.append((t, msg.hdg / _CDEG_PER_DEG))
-            if not have_local and (msg.lat or msg.lon):
-                lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
-                origin = origin or (lat, lon)
-                tel.positions.append((t, *_local_xy(origin[0], origin[1], lat, lon)))
-                tel.positions_source = mtype
-        elif mtype == "HEARTBEAT":
-            state = (
-                _MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}"),
-                bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
-            )
-            if state != last_mode:
-                tel.modes.append((t, *state))
-                last_mode = state
-        elif mtype == "SYS_STATUS" and msg.voltage_battery not in (0, _UNKNOWN_MV):
-            tel.battery_v.append((t, msg.voltage_battery / _MV_PER_V))
-        elif mtype == "NAMED_VALUE_FLOAT":
-            name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
-            if name.rstrip("\x00") == head.light_name:
-                tel.light.append((t, float(msg.value)))
-                sweeps.light(t, float(msg.value))
-        elif mtype == "DISTANCE_SENSOR" and msg.id == head.range_sensor_id:
-            tel.range_cm.append((t, float(msg.current_distance)))
-            sweeps.range(t, float(msg.current_distance))
-        elif mtype == "COMMAND_ACK":
-            tel.acks[(msg.command, msg.result)] += 1
-        elif mtype == "STATUSTEXT":
-            text = msg.text.decode() if isinstance(msg.text, bytes) else msg.text
-            tel.statustext.append((t, text.rstrip("\x00")))
-    sweeps.finish()
-    tel.sweeps = sweeps.sweeps
-    return tel
+        builder.add(rec)
+    return builder.finish()
 
 
 def summary_lines(tel: Telemetry, top: Sequence[str] = ()) -> list[str]:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 NOT_COMPARED = frozenset({"HEARTBEAT"})
 
@@ -61,6 +62,18 @@ def fields_of(msg: Any) -> dict[str, Any]:
     return d
 
 
+def _payload(msg: Any) -> tuple[int, bytes]:
+    """Message id and payload bytes as sent (the header's sequence number is left out)."""
+    buf = msg.get_msgbuf()
+    start = mavlink.HEADER_LEN_V2 if buf[0] == mavlink.PROTOCOL_MARKER_V2 else mavlink.HEADER_LEN_V1
+    return msg.get_msgId(), bytes(buf[start : len(buf) - 2 - _signature_len(buf)])
+
+
+def _signature_len(buf: bytes) -> int:
+    signed = buf[0] == mavlink.PROTOCOL_MARKER_V2 and buf[2] & mavlink.MAVLINK_IFLAG_SIGNED
+    return mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0
+
+
 def _same(a: Any, b: Any, tol: float) -> bool:
     if isinstance(a, float) or isinstance(b, float):
         return math.isclose(float(a), float(b), rel_tol=0.0, abs_tol=tol) or (
@@ -89,6 +102,8 @@ def compare_commands(
         return update_of[i] if i < len(update_of) else last
 
     for i, (rec, rep) in enumerate(zip(recorded, replayed, strict=False)):
+        if _payload(rec) == _payload(rep):
+            continue  # identical payload bytes: every field equal, nothing to look at
         rtype, ptype = rec.get_type(), rep.get_type()
         if rtype != ptype:
             out.append(Mismatch("command", upd(i), f"command #{i + 1} type", rtype, ptype))

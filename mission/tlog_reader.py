@@ -7,9 +7,10 @@ hold received messages only).
 
 Why not `mavutil.mavlink_connection(tlog).recv_msg()`: it feeds the parser a few bytes at a
 time and runs the connection's per-message bookkeeping, which is most of its cost. Here the file
-is mapped once, each frame is located from its length byte and handed whole to pymavlink's
-`MAVLink.decode()` (which checks the CRC with fastcrc and builds the message object). Frames whose
-ids the consumer filters out are CRC-checked but never decoded.
+is mapped once, each frame is located from its length byte, its CRC checked with pymavlink's
+x25crc (fastcrc) and its payload turned into pymavlink's message object by a per-type cached
+plan (`mission.tlog_decode`, equal to `MAVLink.decode()`). Frames whose ids the consumer filters
+out are CRC-checked but never decoded.
 
 Damage (a field log cut off by a power loss, a flipped byte on a flaky SD card) does not stop
 the read: the reader skips forward to the next offset where a plausible timestamp, a MAVLink
@@ -29,6 +30,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.replay_settings import ReaderSettings, load_settings
+from mission.tlog_decode import FastDecoder
 
 TIMESTAMP_LEN = 8
 _TIMESTAMP = struct.Struct(">Q")
@@ -106,8 +108,16 @@ class TlogReader:
         self.msg_ids = frozenset(msg_ids) if msg_ids is not None else None
         self.stats = ReadStats()
         self._window_us = int(self.settings.resync_window_s * 1e6)
-        self._mav = mavlink.MAVLink(None)
-        self._mav.robust_parsing = True
+        self._decoder = FastDecoder()
+
+    def check_found_frames(self) -> None:
+        """After reading: TlogError if the file held bytes but not one valid frame."""
+        stats = self.stats
+        if stats.messages == 0 and stats.filtered == 0 and stats.bytes_read > 0:
+            raise TlogError(
+                f"{self.path}: not a tlog (expected 8-byte big-endian timestamps each followed "
+                f"by a MAVLink packet; found no valid frame in {stats.bytes_read} bytes)"
+            )
 
     def __iter__(self) -> Iterator[TlogRecord]:
         with self.path.open("rb") as f:
@@ -178,7 +188,7 @@ class TlogReader:
     def _records(self, data: mmap.mmap, size: int) -> Iterator[TlogRecord]:
         stats = self.stats
         wanted = self.msg_ids
-        decode = self._mav.decode
+        decode = self._decoder.decode
         unpack_ts = _TIMESTAMP.unpack_from
         frame_len = self._frame_len
         last_ts: int | None = None
@@ -208,7 +218,7 @@ class TlogReader:
                     p = m + n
                     continue
             try:
-                msg = decode(bytearray(data[m : m + n]))
+                msg = decode(data[m : m + n])
             except mavlink.MAVError:
                 p = self._skip(data, p, size, last_ts, "bad CRC or payload")
                 continue
@@ -250,10 +260,5 @@ def read_tlog(
     """All records of a tlog and the read statistics; TlogError if it holds no frame at all."""
     reader = TlogReader(path, msg_ids=msg_ids, settings=settings)
     records = list(reader)
-    stats = reader.stats
-    if stats.messages == 0 and stats.filtered == 0 and stats.bytes_read > 0:
-        raise TlogError(
-            f"{reader.path}: not a tlog (expected 8-byte big-endian timestamps each followed by "
-            f"a MAVLink packet; found no valid frame in {stats.bytes_read} bytes)"
-        )
-    return records, stats
+    reader.check_found_frames()
+    return records, reader.stats
