@@ -46,7 +46,7 @@ def _merge(base: dict[str, Any], extra: dict[str, Any], where: str) -> None:
         path = f"{where}.{key}" if where else key
         if key not in base:
             raise CampaignError(f"{path}: unknown key (known: {sorted(base)})")
-        if isinstance(base[key], dict) and key != "humaq":
+        if isinstance(base[key], dict) and key not in ("humaq", "core"):
             if not isinstance(value, dict):
                 raise CampaignError(f"{path}: expected a table, got {value!r}")
             _merge(base[key], value, path)
@@ -218,8 +218,15 @@ class CampaignPlan:
     def cell_dir(self, mission: str, method: str) -> Path:
         return self.out_dir / _safe_name(mission) / method
 
+    def method_settings(self, method: str) -> dict[str, Any]:
+        """[methods.NAME] with the campaign-wide [core] overrides under its own `humaq`."""
+        settings = copy.deepcopy(self.settings["methods"].get(method, {}))
+        core = copy.deepcopy(self.settings.get("core", {}))
+        _deep_update(core, settings.get("humaq") or {})
+        settings["humaq"] = core
+        return settings
+
     def specs(self) -> list[TrialSpec]:
-        methods = self.settings["methods"]
         return [
             TrialSpec(
                 mission=mission,
@@ -228,7 +235,7 @@ class CampaignPlan:
                 sets=self.sets,
                 campaign_seed=self.seed,
                 out_dir=str(self.cell_dir(mission, method)),
-                method_settings=copy.deepcopy(methods.get(method, {})),
+                method_settings=self.method_settings(method),
                 runner_settings=copy.deepcopy(self.settings["runner"]),
                 q_change_tolerance=float(self.settings["campaign"]["q_change_tolerance"]),
             )
@@ -236,6 +243,14 @@ class CampaignPlan:
             for method in self.methods
             for t in range(self.trials)
         ]
+
+
+def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> None:
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _deep_update(base[key], value)
+        else:
+            base[key] = value
 
 
 def _safe_name(mission: str) -> str:

@@ -270,8 +270,10 @@ def _settings_lines(settings: dict[str, Any], methods: Sequence[str]) -> list[st
         f"{ex['strategy']} epsilon {ex['epsilon_initial']} × {ex['epsilon_decay']}^run ≥ "
         f"{ex['epsilon_min']}, weights {core['weights']}.",
         "",
-        "Campaign settings (mission/defaults.toml) per method — `humaq` overrides are laid on "
-        "the core defaults above:",
+        "Campaign overrides of those defaults for every method (mission/defaults.toml [core]): "
+        f"{settings.get('core') or 'none'}.",
+        "",
+        "Per method (mission/defaults.toml [methods.NAME]; its `humaq` overrides go on top):",
         "",
     ]
     for name in methods:
