@@ -101,3 +101,27 @@ def test_list_missions_via_humaq_dispatch():
     )  # fmt: skip
     assert proc.returncode == 0
     assert {"indoor", "trap_slit", "concrete_night"} <= set(proc.stdout.split())
+
+
+def test_signing_key_file_rejects_unsigned_and_accepts_signed(sitl_server, tmp_path):
+    key = bytes(range(100, 132))
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(key.hex() + "\n")
+    server = sitl_server(speedup=5.0, extra_args=["--signing-key-file", str(key_file)])
+    plain = mavutil.mavlink_connection(server.url, source_system=1, source_component=191)
+    signed = mavutil.mavlink_connection(server.url, source_system=1, source_component=192)
+    try:
+        recv(plain, "HEARTBEAT")  # the vehicle talks (signed) to everyone ...
+        recv(signed, "HEARTBEAT")  # (pymavlink switches to MAVLink2 on the first packet)
+        signed.setup_signing(key, sign_outgoing=True)
+        plain.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)
+        ack = command(signed, mav.MAV_CMD_DO_SET_MODE, 1, 15)  # ... but obeys only signed
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        assert recv(signed, "HEARTBEAT", lambda m: m.custom_mode == 15)
+        assert signed.mav.signing.goodsig_count > 0
+    finally:
+        plain.close()
+        signed.close()
+    server.proc.send_signal(signal.SIGTERM)
+    assert server.proc.wait(timeout=20) == 0
+    assert "signing rejects 1" in server.proc.stderr.read()

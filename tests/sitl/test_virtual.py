@@ -353,3 +353,27 @@ def test_setup_signing_enables_it_and_is_refused_while_armed():
     c.command(mav.MAV_CMD_DO_SET_MODE, 1, 15)
     c.run(0.5)
     assert sitl.sim.autopilot.mode == 4 and sitl.sim.signing_rejected >= 1
+
+
+def test_battery_failsafe_when_enabled():
+    sitl = VirtualSitl(
+        "indoor",
+        config={"sim": {"ekf_warmup_s": 0.0}},
+        params={"BATT_LOW_VOLT": 8.5, "BATT_FS_LOW_ACT": 2, "BATT_LOW_TIMER": 1},
+    )
+    c = guided_armed(sitl)
+    c.run(2.0)
+    assert sitl.truth().mode == "HOLD"  # the failsafe's mode change ends GUIDED control
+    text = [m for m in c.of("STATUSTEXT") if m.text.startswith("Battery 1 is low")]
+    assert text and text[0].severity == mav.MAV_SEVERITY_CRITICAL
+
+
+def test_rtl_drives_home():
+    sitl = VirtualSitl("concrete", config={"sim": {"ekf_warmup_s": 0.0}}, params={"WP_RADIUS": 0.3})
+    c = guided_armed(sitl)
+    drive(c, 180.0, 0.3, 2.0)
+    away = math.hypot(sitl.truth().x, sitl.truth().y)
+    c.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    c.run(8.0)
+    t = sitl.truth()
+    assert t.mode == "RTL" and away > 0.8 and math.hypot(t.x, t.y) <= 0.35
