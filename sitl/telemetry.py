@@ -157,7 +157,7 @@ class Telemetry:
         return mav.MAVLink_battery_status_message(
             0,
             mav.MAV_BATTERY_FUNCTION_UNKNOWN,
-            mav.MAV_BATTERY_TYPE_LIPO,
+            mav.MAV_BATTERY_TYPE_UNKNOWN,  # what ArduPilot reports for an analog monitor
             INT16_MAX,
             cells,
             round(b.current_a * 100.0),
