@@ -288,6 +288,9 @@ class Vehicle:
         """Command an absolute heading and a speed now; the keep-alive repeats it."""
         if not self.in_control:
             raise ControlLost(self.control_lost_reason or "not in control of the vehicle")
+        # a loop that resumes after a stall must not get one more setpoint out before the
+        # next pump notices: the watchdog is checked on every send, not only in pump()
+        self._check_watchdog(self._wall())
         if not (math.isfinite(heading_deg) and math.isfinite(speed_m_s)):
             raise ValueError(f"setpoint must be finite, got {heading_deg}, {speed_m_s}")
         self.setpoint = Setpoint(wrap_deg(heading_deg), speed_m_s)
@@ -315,6 +318,7 @@ class Vehicle:
         ts, tc = self._target
         p = (list(params) + [0.0] * 7)[:7]
         name = what or f"command {command}"
+        self._check_watchdog(self._wall())  # no command out of a loop that just stalled
         if not wait:
             self._ack_watch.add(command)
             self.link.send(self.link.mav.command_long_encode(ts, tc, command, 0, *p))
