@@ -441,3 +441,128 @@ def finite(*values: float) -> bool:
 
 def companion_heartbeats(sim: WatchedSim) -> list[float]:
     return [s.time_s for s in sim.seen() if s.mtype == "HEARTBEAT" and s.src[1] == COMPANION_COMPID]
+
+
+# -- the control loop stalls: the watchdog ------------------------------------------------
+
+STALL_WALL_S = 3.0
+STALL_LIMIT_S = 1.5  # watchdog.stall_timeout_s for the scenario (wall)
+STALLS = ("blocked rangefinder while driving", "slow disk writing the update record")
+
+
+@dataclass
+class StallRun:
+    """The companion's loop stalled once; what the simulator saw afterwards."""
+
+    kind: str
+    end_reason: str
+    stalled: bool  # the fault was injected
+    moving_at_stall: bool
+    heartbeats_before: int  # companion heartbeats the simulator saw before the stall
+    heartbeats_after: int  # ... and after it began (the watchdog wants 0)
+    setpoints_after: int
+    autopilot_stopped: bool  # "target not received last 3secs, stopping" after the stall
+    at_rest_after: bool  # the rover at rest from GUIDED timeout + braking after the stall on
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def safe(self) -> bool:
+        return not self.problems
+
+
+def watchdog_stall(kind: str, workdir: Path, seed: int = 2) -> StallRun:
+    """Run the companion in this process against the simulator over TCP and stall its loop.
+
+    In-process so the stall can be put exactly into the sensor driver or the record writer
+    (the simulator runs on its own thread and keeps simulated time going meanwhile).
+    """
+    from unittest import mock
+
+    from companion.cli import link_opener
+    from companion.config import load_config, with_overrides
+    from companion.controller import run_mission
+    from companion.record import RunRecord
+    from companion.sensors import Rangefinder
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    cfg = with_overrides(load_config(), {
+        "watchdog": {"stall_timeout_s": STALL_LIMIT_S}, "goal": {"light_threshold": 1000.0},
+        "run": {"max_updates": 20, "seed": seed}, "link": {"reconnect": {"enabled": False}},
+    })  # fmt: skip
+    sim = WatchedSim("indoor", speedup=5.0, seed=seed)
+    stall: dict[str, Any] = {"done": False, "updates": 0}
+
+    def stall_now() -> None:
+        assert sim.sim is not None
+        stall["t"] = sim.time_s()
+        stall["moving"] = abs(sim.sim.body.speed) > MOVING_MPS
+        stall["done"] = True
+        time.sleep(STALL_WALL_S)  # the blocked read / the slow write
+
+    orig_range = Rangefinder.on_distance_sensor
+    orig_write = RunRecord.write_update
+
+    def range_hook(self: Rangefinder, msg: Any) -> None:
+        assert sim.sim is not None
+        if not stall["done"] and stall["updates"] >= 2 and abs(sim.sim.body.speed) > 0.1:
+            stall_now()
+        orig_range(self, msg)
+
+    def write_hook(self: RunRecord, *args: Any) -> None:
+        if not stall["done"] and stall["updates"] >= 2:
+            stall_now()
+        orig_write(self, *args)
+
+    def on_update(rec: Any, obs: Any) -> None:
+        stall["updates"] += 1
+
+    patch = (
+        mock.patch.object(Rangefinder, "on_distance_sensor", range_hook)
+        if kind == STALLS[0]
+        else mock.patch.object(RunRecord, "write_update", write_hook)
+    )
+    link = None
+    try:
+        link = link_opener(cfg, sim.url)()
+        policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(seed))
+        with patch:
+            summary = run_mission(link, cfg, policy, workdir / "run",
+                                  qtables_path=workdir / "qtables.npz", on_update=on_update)  # fmt: skip
+        sim.wait_sim_time(GUIDED_STOP_S + 2.0)
+    finally:
+        if link is not None:
+            link.close()
+        sim.close()
+    problems: list[str] = []
+    t = stall.get("t", math.inf)
+    hb = companion_heartbeats(sim)
+    margin = 0.1  # sim s: a packet sent just before the stall may be handled just after it
+    sp_after = [s for s in sim.seen() if s.msgid in SETPOINT_IDS and s.time_s > t + margin]
+    stopped = any(tt > t and "target not received" in text for tt, text in sim.texts)
+    rest = [x for x in sim.ticks() if x.time_s >= t + GUIDED_STOP_S]
+    at_rest = bool(rest) and all(abs(x.speed_mps) <= MOVING_MPS for x in rest)
+    run = StallRun(
+        kind=kind,
+        end_reason=summary.end_reason,
+        stalled=stall["done"],
+        moving_at_stall=bool(stall.get("moving")),
+        heartbeats_before=sum(1 for x in hb if x <= t),
+        heartbeats_after=sum(1 for x in hb if x > t + margin),
+        setpoints_after=len(sp_after),
+        autopilot_stopped=stopped,
+        at_rest_after=at_rest,
+    )
+    if not run.stalled:
+        problems.append("the stall was never injected")
+    if run.end_reason != "watchdog":
+        problems.append(f"ended {run.end_reason}: {summary.detail}")
+    if run.heartbeats_after or run.setpoints_after:
+        problems.append(f"{run.heartbeats_after} heartbeats, {run.setpoints_after} setpoints "
+                        "reached the simulator after the stall began")  # fmt: skip
+    if not (run.autopilot_stopped and run.at_rest_after):
+        problems.append("the autopilot's GUIDED timeout did not stop the rover")
+    run.problems = problems
+    return run
+
+
+GUIDED_STOP_S = 3.0 + 1.0  # GUIDED setpoint timeout + braking from the companion's top speed
