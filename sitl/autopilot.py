@@ -90,6 +90,7 @@ class Autopilot:
         self.home_xy = (sim.body.x, sim.body.y)
         # servo outputs 1..N: 0 = never commanded (what SERVO_OUTPUT_RAW shows)
         self.servo_pwm = [0] * sim.cfg.servos.outputs
+        self._deadband = math.radians(sim.cfg.rover.heading_deadband_deg)
         self._param_rev = -1
         self._refresh_params()
 
@@ -386,7 +387,7 @@ class Autopilot:
             if self.mode == GUIDED and t is not None:
                 if t.kind == "heading":
                     want_speed = t.speed
-                    want_rate = gain * wrap_pi(t.heading - body.heading)
+                    want_rate = self._heading_rate(wrap_pi(t.heading - body.heading), gain)
                 elif t.kind == "rate":
                     want_speed, want_rate = t.speed, t.turn_rate
                 else:
@@ -409,4 +410,9 @@ class Autopilot:
             return 0.0, 0.0
         err = wrap_pi(math.atan2(dy, dx) - body.heading)
         # slow down for big heading errors so a skid-steer pivots before it drives
-        return speed * max(0.0, math.cos(err)), gain * err
+        return speed * max(0.0, math.cos(err)), self._heading_rate(err, gain)
+
+    def _heading_rate(self, err: float, gain: float) -> float:
+        """Turn-rate demand for a heading error; none inside the deadband, so a settled rover
+        stops turning exactly (real wheels stop on friction) instead of creeping forever."""
+        return 0.0 if -self._deadband < err < self._deadband else gain * err

@@ -47,6 +47,7 @@ class RoverSection:
     wheelbase_m: float
     max_steer_deg: float
     heading_gain_per_s: float
+    heading_deadband_deg: float
     turn_accel_dps2: float
 
 

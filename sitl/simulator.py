@@ -99,10 +99,12 @@ class Simulator:
         self._motor_map_rev = -1
         self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
         self._faults = cfg.faults
+        self._delays_possible = cfg.faults.delay_s > 0  # held-back incoming packets to check
         self._signing_key: bytes | None = (
             bytes.fromhex(cfg.signing.key_hex) if cfg.signing.require else None
         )
         self._light_period = 1.0 / cfg.light_sensor.rate_hz
+        self._light_name = cfg.light_sensor.name.encode("ascii")
         self._range_period = 1.0 / cfg.rangefinder.update_hz
         self._next_light = 0.0
         self._next_range = 0.0
@@ -138,6 +140,7 @@ class Simulator:
     def set_faults(self, faults: FaultsSection) -> None:
         """Change fault injection now, on every open link and on links opened later."""
         self._faults = faults
+        self._delays_possible = self._delays_possible or faults.delay_s > 0
         for link in self.links:
             link.faults.cfg = faults
 
@@ -346,10 +349,11 @@ class Simulator:
         self.ticks += 1
         now = self.time_s = self.ticks * self.dt
         dt = self.dt
-        for link in self.links:
-            if link._in_delayed:
-                for msg in link.due_incoming(now):
-                    self._handle(link, msg)
+        if self._delays_possible:
+            for link in self.links:
+                if link._in_delayed:
+                    for msg in link.due_incoming(now):
+                        self._handle(link, msg)
         if not self.ekf_ready and now >= self.cfg.sim.ekf_warmup_s:
             self.ekf_ready = True
             self.autopilot.home_xy = (self.body.x, self.body.y)
@@ -375,14 +379,14 @@ class Simulator:
         if light_due:
             self._next_light += self._light_period
             if self.params.get("SCR_ENABLE"):
-                name = self.cfg.light_sensor.name.encode("ascii")
                 light_msg = mav.MAVLink_named_value_float_message(
-                    round(now * 1000.0) & 0xFFFFFFFF, name, float(self.light_counts)
+                    round(now * 1000.0) & 0xFFFFFFFF, self._light_name, float(self.light_counts)
                 )
 
-        self._flush_texts()
+        if self._texts:
+            self._flush_texts()
         build = self.telemetry.build
-        for link in list(self.links):
+        for link in self.links:
             if link.closed:
                 continue
             if link.faults.active and link.faults.should_disconnect(now, link.opened_at):
@@ -390,10 +394,11 @@ class Simulator:
                 continue
             if light_msg is not None and link.active:
                 link.send(light_msg, now)
-            for msgid in link.due_streams(now):
-                msg = build(msgid)
-                if msg is not None:
-                    link.send(msg, now)
+            if now >= link.next_stream_due:
+                for msgid in link.due_streams(now):
+                    msg = build(msgid)
+                    if msg is not None:
+                        link.send(msg, now)
             while link.requested:
                 msg = build(link.requested.popleft())
                 if msg is not None:

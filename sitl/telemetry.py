@@ -86,6 +86,8 @@ class Telemetry:
         self.sim = sim
         self._cache: dict[int, mav.MAVLink_message] = {}
         self._cache_tick = -1
+        self._range_rev = -1
+        self._range = (0, 0, 0)
         self.builders: dict[int, Callable[[], mav.MAVLink_message | None]] = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             mav.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -218,14 +220,22 @@ class Telemetry:
         flags = EKF_FLAGS_READY if ready else EKF_FLAGS_WARMUP
         return mav.MAVLink_ekf_status_report_message(flags, var, var, var, var, 0.0, 0.0)
 
-    def _range_limits_cm(self) -> tuple[int, int]:
+    def _range_limits_cm(self) -> tuple[int, int, int]:
+        """(min cm, max cm, orientation) from RNGFND1_*, re-read only after a PARAM_SET."""
         p = self.sim.params
-        return round(p.get("RNGFND1_MIN") * 100.0), round(p.get("RNGFND1_MAX") * 100.0)
+        if self._range_rev != p.revision:
+            self._range_rev = p.revision
+            self._range = (
+                round(p.get("RNGFND1_MIN") * 100.0),
+                round(p.get("RNGFND1_MAX") * 100.0),
+                int(p.get("RNGFND1_ORIENT")),
+            )
+        return self._range
 
     def distance_sensor(self) -> mav.MAVLink_message:
         sim = self.sim
         rf = sim.cfg.rangefinder
-        lo, hi = self._range_limits_cm()
+        lo, hi, orient = self._range_limits_cm()
         cm = sim.range_cm
         current = rf.no_echo_cm if cm is None or cm > hi else max(lo, cm)
         return mav.MAVLink_distance_sensor_message(
@@ -235,7 +245,7 @@ class Telemetry:
             current,
             rf.sensor_type,
             rf.instance,
-            int(sim.params.get("RNGFND1_ORIENT")),
+            orient,
             0,
             0.0,
             0.0,
@@ -245,7 +255,7 @@ class Telemetry:
 
     def rangefinder(self) -> mav.MAVLink_message:
         sim = self.sim
-        lo, hi = self._range_limits_cm()
+        lo, hi, _ = self._range_limits_cm()
         cm = sim.range_cm
         current = sim.cfg.rangefinder.no_echo_cm if cm is None or cm > hi else max(lo, cm)
         return mav.MAVLink_rangefinder_message(current / 100.0, 0.0)
