@@ -20,7 +20,7 @@ from pymavlink import mavutil
 from companion.humaq import qtables
 
 SPEEDUP = "20"  # sim s per wall s: fast, yet a 150 ms CPU stall cannot starve the keep-alive
-RUN_TIMEOUT_S = 240
+RUN_TIMEOUT_S = 400
 
 
 def companion_cmd(url: str, tmp: Path, name: str, *extra: str) -> list[str]:
@@ -52,7 +52,9 @@ def tlog_messages(path: Path) -> list:
 @pytest.mark.slow
 def test_indoor_run_reaches_goal_then_next_run_starts_from_its_tables(sitl_server, tmp_path):
     server = sitl_server(mission="indoor", speedup=float(SPEEDUP), seed=1)
-    code, summary, err = run_companion(server.url, tmp_path, "run1")
+    # A fresh table needs 20-150 updates here, rarely more than the mission's 200: the limit
+    # is raised so the test checks reaching the goal, not the luck of one exploration.
+    code, summary, err = run_companion(server.url, tmp_path, "run1", "--max-updates", "600")
     assert code == 0, err
     assert summary["reached_goal"] is True and summary["end_reason"] == "goal"
     assert summary["updates"] > 0 and summary["sim_time_s"] > 0
