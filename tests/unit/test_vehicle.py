@@ -19,6 +19,7 @@ from companion.vehicle import (
     ControlLost,
     PreflightError,
     Vehicle,
+    WatchdogStall,
     heading_error_deg,
 )
 from sitl.virtual import VirtualSitl
@@ -224,3 +225,27 @@ def test_reads_4_5_rangefinder_names_when_4_6_names_are_absent(tcp_peer):
         assert v.read_param("RNGFND1_MAX_CM") == 700.0
     finally:
         link.close()
+
+
+def test_watchdog_withholds_setpoints_after_a_stalled_loop():
+    sim = VirtualSitl("indoor", seed=1)
+    cfg = with_overrides(load_config(), {"watchdog": {"stall_timeout_s": 3.0}})
+    wall = [0.0]
+    rec = Recorder()
+    link = VirtualLink(sim.connect(), recorder=rec)
+    v = Vehicle(link, cfg, Sensors(cfg.sensors), wall_clock=lambda: wall[0])
+    v.connect()
+    v.request_streams()
+    v.wait_ready()
+    v.preflight()
+    v.take_control()
+    v.set_target(v.heading_deg(), 0.3)
+    v.sleep(1.0)
+    n = len(sent(rec, "SET_ATTITUDE_TARGET"))
+    wall[0] += 10.0  # the loop was stuck (e.g. a blocked disk) for 10 s of wall time
+    with pytest.raises(WatchdogStall, match=r"stalled 10\.0 s"):
+        v.pump()
+    assert not v.in_control and v.stalls == 1
+    for _ in range(100):
+        v.pump()
+    assert len(sent(rec, "SET_ATTITUDE_TARGET")) == n  # nothing more: failsafes act
