@@ -281,6 +281,8 @@ class _Run:
             return False
         delay = rc.backoff_initial_s
         for attempt in range(1, rc.attempts + 1):
+            if self.stop_requested():
+                return False  # Ctrl-C also stops a local simulator: do not wait for it
             self.on_event(f"link lost: reconnect attempt {attempt}/{rc.attempts} in {delay:g} s")
             time.sleep(delay)  # wall: the link is down, there is no vehicle time
             try:
@@ -386,7 +388,8 @@ def run_mission(
                 if run.reconnect():
                     run.on_event("reconnected: resuming")
                     continue
-                reason, detail = LINK_LOST, str(exc)
+                reason = INTERRUPTED if run.stop_requested() else LINK_LOST
+                detail = str(exc)
                 break
     except _Done:
         pass

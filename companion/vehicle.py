@@ -40,7 +40,6 @@ EKF_READY_FLAGS = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EK
 _TYPE_MASK_ATTITUDE = 7  # ignore body roll/pitch/yaw rates: q + thrust only
 _TYPE_MASK_VEL_YAW = 2535  # LOCAL_NED: use vx, vy, vz and yaw only
 _STATUSTEXT_KEEP = 50
-_UNKNOWN_SERVO = "SERVO{n}_FUNCTION"
 
 
 class VehicleError(Exception):
