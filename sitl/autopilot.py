@@ -125,9 +125,12 @@ class Autopilot:
         return bm
 
     def system_status(self) -> int:
-        if self.failsafe_gcs or self.failsafe_battery or not self.sim.ekf_ready:
-            return mav.MAV_STATE_CRITICAL if self.armed else mav.MAV_STATE_STANDBY
-        if self.mode == HOLD or not self.armed:
+        """GCS_MAVLINK_Rover::vehicle_system_status: CRITICAL in a failsafe (the EKF one only
+        bites when armed), STANDBY in HOLD, else ACTIVE."""
+        ekf_failsafe = self.armed and not self.sim.ekf_ready
+        if self.failsafe_gcs or self.failsafe_battery or ekf_failsafe:
+            return mav.MAV_STATE_CRITICAL
+        if self.mode == HOLD:
             return mav.MAV_STATE_STANDBY
         return mav.MAV_STATE_ACTIVE
 

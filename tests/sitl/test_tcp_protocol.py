@@ -109,8 +109,10 @@ def test_several_clients_at_once_each_get_heartbeats(served, client):
 def test_do_set_mode_results(served, client):
     s = served()
     c = client(s.port)
+    assert recv(c, "HEARTBEAT").system_status == mav.MAV_STATE_ACTIVE  # Rover: ACTIVE unless...
     assert set_mode(c, HOLD).result == mav.MAV_RESULT_ACCEPTED
-    recv(c, "HEARTBEAT", lambda m: m.custom_mode == HOLD)
+    hb = recv(c, "HEARTBEAT", lambda m: m.custom_mode == HOLD)
+    assert hb.system_status == mav.MAV_STATE_STANDBY  # ... in HOLD
     assert set_mode(c, 99).result == mav.MAV_RESULT_FAILED  # no such Rover mode
     ack = command(c, mav.MAV_CMD_DO_SET_MODE, 0, GUIDED)  # no CUSTOM_MODE_ENABLED flag
     assert ack.result == mav.MAV_RESULT_DENIED
