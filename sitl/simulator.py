@@ -221,7 +221,7 @@ class Simulator:
                 link.set_group_rate(m.req_stream_id, rate, self.time_s)
         elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
             if m.tc1 == 0:
-                now_ns = round(self.time_s * 1e9)
+                now_ns = max(1, round(self.time_s * 1e9))  # tc1 = 0 would read as a request
                 link.send(mav.MAVLink_timesync_message(now_ns, m.ts1), self.time_s)
         elif mid == mav.MAVLINK_MSG_ID_SETUP_SIGNING:
             self._setup_signing(m)

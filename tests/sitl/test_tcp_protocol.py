@@ -375,3 +375,25 @@ def test_system_time_and_attitude(served, client):
     assert st.time_unix_usec > 1_700_000_000 * 10**6
     att = recv(c, "ATTITUDE")
     assert abs(att.yaw - 1.5708) < 0.1  # the indoor start faces east
+
+
+def test_garbage_bytes_are_counted_and_the_link_survives(served, client):
+    s = served()
+    c = client(s.port)
+    recv(c, "HEARTBEAT")
+    good = mav.MAVLink_command_long_message(
+        1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, HOLD, 0, 0, 0, 0, 0
+    )
+    packet = bytearray(good.pack(mav.MAVLink(None, 1, 191)))
+    packet[-1] ^= 0xFF  # bad CRC
+    c.write(b"\x00\x01garbage\xfe\x02" + bytes(packet))
+    assert set_mode(c, HOLD).result == mav.MAV_RESULT_ACCEPTED
+    assert s.sim.links[0].bad_packets >= 1
+
+
+def test_timesync_is_answered(served, client):
+    s = served()
+    c = client(s.port)
+    c.mav.timesync_send(0, 123456789)
+    ts = recv(c, "TIMESYNC", lambda m: m.ts1 == 123456789)
+    assert ts.tc1 > 0  # the vehicle's clock in ns

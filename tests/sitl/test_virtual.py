@@ -377,3 +377,27 @@ def test_rtl_drives_home():
     c.run(8.0)
     t = sitl.truth()
     assert t.mode == "RTL" and away > 0.8 and math.hypot(t.x, t.y) <= 0.35
+
+
+def test_do_reposition_and_position_target_drive_to_a_point():
+    sitl = VirtualSitl("concrete", config={"sim": {"ekf_warmup_s": 0.0}}, params={"WP_RADIUS": 0.3})
+    c = guided_armed(sitl)
+    lat, lon = sitl.sim.geo.to_global(-1.0, 1.5)
+    c.send(
+        mav.MAVLink_command_int_message(
+            1, 1, 0, mav.MAV_CMD_DO_REPOSITION, 0, 0, 0.5, 0, 0, 0, lat, lon, 0.0
+        )
+    )
+    c.run(10.0)
+    acks = [m for m in c.of("COMMAND_ACK") if m.command == mav.MAV_CMD_DO_REPOSITION]
+    assert acks and acks[0].result == mav.MAV_RESULT_ACCEPTED
+    t = sitl.truth()
+    assert math.hypot(t.x + 1.0, t.y - 1.5) <= 0.35
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b110111111000, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
+    c.run(10.0)
+    t = sitl.truth()
+    assert math.hypot(t.x, t.y) <= 0.35  # back at the origin
