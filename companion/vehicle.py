@@ -330,7 +330,19 @@ class Vehicle:
                 if result == mavlink.MAV_RESULT_IN_PROGRESS:
                     continue
                 return result
-        raise CommandFailed(f"{name}: no COMMAND_ACK after {cfg.retries} attempts", None)
+        raise CommandFailed(
+            f"{name}: no COMMAND_ACK after {cfg.retries} attempts{self.signing_hint()}", None
+        )
+
+    def signing_hint(self) -> str:
+        """Why a vehicle may ignore every command: it signs, and so wants signed packets."""
+        sig = self.link.mav.signing
+        if sig.secret_key is None and sig.sig_count > 0:
+            return (
+                "; the vehicle sends MAVLink2-signed packets, so it ignores unsigned ones: "
+                "set [link.signing] key_file or key_env"
+            )
+        return ""
 
     def _collect_failure_texts(self) -> None:
         """After a refusal: the autopilot's reason (STATUSTEXT) may trail the COMMAND_ACK."""
@@ -457,7 +469,7 @@ class Vehicle:
         if fn is None:
             raise PreflightError(
                 f"{fn_name}: the vehicle did not answer PARAM_REQUEST_READ; check head.servo "
-                f"(= {n}) is an output this board has"
+                f"(= {n}) is an output this board has{self.signing_hint()}"
             )
         found[fn_name] = fn
         if int(fn) in SERVO_FUNCTIONS_PASSTHROUGH:

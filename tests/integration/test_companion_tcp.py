@@ -8,6 +8,7 @@ on the recorded tlog, never on timing.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -172,3 +173,26 @@ def test_unreachable_vehicle_and_bad_config_are_one_line_errors(tmp_path):
     assert proc.stderr.strip() == (
         f"humaq companion: {bad}: field 'head.servo': expected an integer, got 'x'"
     )
+
+
+def test_signed_link_runs_and_unsigned_companion_is_told_why(sitl_server, tmp_path):
+    key = "ab" * 32
+    server = sitl_server(speedup=20.0, extra_args=["--signing-key", key])
+    cfg = tmp_path / "signed.toml"
+    cfg.write_text('[link.signing]\nkey_env = "HUMAQ_TEST_KEY"\nreject_unsigned = true\n')
+    env = {**os.environ, "HUMAQ_TEST_KEY": key}
+    proc = subprocess.run(
+        companion_cmd(server.url, tmp_path, "signed", "--max-updates", "2", "--config", str(cfg)),
+        capture_output=True, text=True, timeout=RUN_TIMEOUT_S, env=env,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["updates"] == 2
+    msgs = tlog_messages(Path(summary["run_dir"]) / "mavlink.tlog")
+    ours = [m for m in msgs if m.get_srcComponent() == 191]
+    # everything the companion sent carries a signature (MAVLINK_IFLAG_SIGNED in the header)
+    assert ours and all(m.get_msgbuf()[2] & 0x01 for m in ours)
+
+    code, summary, err = run_companion(server.url, tmp_path, "unsigned", "--max-updates", "2")
+    assert code == 3
+    assert "MAVLink2-signed" in err and "[link.signing]" in err
