@@ -14,7 +14,6 @@ key, so every method meets the same worlds and starts from the same random table
 from __future__ import annotations
 
 import copy
-import os
 import sys
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -339,8 +338,3 @@ def summary_json(results: Sequence[RunResult], mission: str, method: str,
 
 def _none_if_nan(x: float) -> float | None:
     return None if x != x else x
-
-
-def default_workers() -> int:
-    """Workers when the user does not say: the settings file's value, capped by the CPUs."""
-    return max(1, min(int(default_settings()["campaign"]["workers"]), os.cpu_count() or 1))

@@ -117,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         if args.report_only:
             results = load_campaign_results(args.out)
-            pairs = sorted({(r.mission, r.method) for r in results})
+            order = {m: i for i, m in enumerate(settings["campaign"]["all_methods"])}
+            pairs = sorted({(r.mission, r.method) for r in results},
+                           key=lambda p: (p[0], order.get(p[1], len(order))))  # fmt: skip
         else:
             plan = _plan(args, settings)
             results = run_campaign(plan, progress=not args.quiet)

@@ -226,6 +226,19 @@ def _shortfalls(cells: Sequence[Cell]) -> list[str]:
                 f"- {c.mission} / {c.method}: no improvement from set A to the last set "
                 f"({first.updates.format()} → {last.updates.format()} updates)."
             )
+    by_key = {(c.mission, c.method): c for c in cells}
+    for (mission, method), c in by_key.items():
+        photo = by_key.get((mission, "phototaxis"))
+        if method != "humaq" or photo is None:
+            continue
+        h_last, p_last = c.sets[-1].updates, photo.sets[-1].updates
+        if p_last.mean <= h_last.mean:
+            notes.append(
+                f"- {mission}: hand-coded phototaxis needs {p_last.format()} updates against "
+                f"HuMAQ's {h_last.format()} at the last set — on this layout the light leads "
+                "straight to the goal, so learning only recovers what a greedy rule already "
+                "does; the trap missions (a light seen past an obstacle) are where it must pay."
+            )
     return ["## Where it falls short", "", *(notes or ["- nothing flagged."]), ""]
 
 
