@@ -454,6 +454,7 @@ class Vehicle:
             raise PreflightError(
                 f"position estimate not ready after {cfg.timeout_s} s of vehicle time: {seen}, "
                 f"{gpi} GLOBAL_POSITION_INT (wait for GPS/EKF, or relax [ready] in the config)"
+                + self.signing_hint()
             )
 
     def preflight(self) -> dict[str, float]:
