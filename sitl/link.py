@@ -180,6 +180,16 @@ class Link:
             msg = parse(b"")
         return out
 
+    @property
+    def holds_incoming(self) -> bool:
+        """Client packets held back by an injected delay."""
+        return bool(self._in_delayed)
+
+    @property
+    def holds_outgoing(self) -> bool:
+        """Packets to the client held back by an injected delay."""
+        return bool(self._out_delayed)
+
     def due_incoming(self, now: float) -> list[mav.MAVLink_message]:
         out = []
         while self._in_delayed and self._in_delayed[0][0] <= now:

@@ -137,6 +137,11 @@ class Simulator:
             self._closed_rejected += link.signing_rejected
             self.links.remove(link)
 
+    @property
+    def faults(self) -> FaultsSection:
+        """The link faults in force (for links opened from now on, and the open ones)."""
+        return self._faults
+
     def set_faults(self, faults: FaultsSection) -> None:
         """Change fault injection now, on every open link and on links opened later."""
         self._faults = faults
@@ -351,7 +356,7 @@ class Simulator:
         dt = self.dt
         if self._delays_possible:
             for link in self.links:
-                if link._in_delayed:
+                if link.holds_incoming:
                     for msg in link.due_incoming(now):
                         self._handle(link, msg)
         if not self.ekf_ready and now >= self.cfg.sim.ekf_warmup_s:
@@ -406,7 +411,7 @@ class Simulator:
             if link.param_queue:
                 for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
                     self._send_param(link, link.param_queue.popleft())
-            if link._out_delayed:
+            if link.holds_outgoing:
                 link.flush_delayed(now)
 
     def run_for(self, seconds: float) -> None:

@@ -109,7 +109,7 @@ class VirtualSitl:
 
     def set_faults(self, **changes: float) -> None:
         """Change link faults now, e.g. `set_faults(outage_start_s=t, outage_s=5)`."""
-        self.sim.set_faults(_faults(self.sim._faults, changes))
+        self.sim.set_faults(_faults(self.sim.faults, changes))
 
 
 def _faults(base: FaultsSection, changes: FaultsSection | dict[str, float]) -> FaultsSection:
