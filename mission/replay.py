@@ -23,7 +23,7 @@ import bisect
 import json
 import time
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -284,16 +284,26 @@ class RecordingPolicy:
         self.inner.load_state_dict(state)
 
 
-def build_policy(config: CompanionConfig, state: dict[str, Any] | None) -> HuMAQ:
-    """The policy exactly as the companion builds it for a run: HuMAQ with the config's
-    [humaq] table and a generator seeded with run.seed, then the initial tables loaded."""
+def build_policy(
+    config: CompanionConfig, state: dict[str, Any] | None, recorded: dict[str, Any] | None = None
+) -> HuMAQ:
+    """The policy as the companion builds it for a run (`humaq companion`): HuMAQ with the
+    config's [humaq] table and a generator seeded with run.seed, then the initial tables.
+
+    `recorded` is run.json's optional "policy" entry, for runs whose policy was made
+    elsewhere (a campaign carries one policy through sets A-E): "humaq" is the effective core
+    configuration, "rng_state" the generator's `bit_generator.state` when the run began."""
+    recorded = recorded or {}
     try:
-        hcfg = load_humaq_config(config.humaq)
+        hcfg = load_humaq_config(recorded.get("humaq", config.humaq))
         arbiter = state.get("arbiter") if state else None
-        policy = HuMAQ(hcfg, np.random.default_rng(config.run.seed), arbiter=arbiter)
+        rng = np.random.default_rng(config.run.seed)
+        policy = HuMAQ(hcfg, rng, arbiter=arbiter)
         if state is not None:
             policy.load_state_dict(state)
-    except (HumaqConfigError, PolicyStateError, KeyError) as exc:
+        if "rng_state" in recorded:
+            rng.bit_generator.state = recorded["rng_state"]
+    except (HumaqConfigError, PolicyStateError, KeyError, TypeError, ValueError) as exc:
         raise ReplayError(f"cannot rebuild the run's policy: {exc}") from None
     return policy
 
@@ -348,9 +358,12 @@ def replay_path(
     if inputs.can_rerun and tap.has_messages():
         assert inputs.config is not None
         link = ReplayLink(tap.incoming, ident)
-        policy = RecordingPolicy(build_policy(inputs.config, inputs.initial_state), link)
+        inner = build_policy(inputs.config, inputs.initial_state, inputs.run_json.get("policy"))
+        policy = RecordingPolicy(inner, link)
         result.initial_tables = policy.inner.tables()
-        result.summary = run_mission(link, inputs.config, policy)
+        result.summary = run_mission(
+            link, inputs.config, policy, stop_requested=_recorded_stop(inputs, link, result)
+        )
         result.steps = policy.steps
         result.final_tables = policy.inner.tables()
         result.mode = "replay"
@@ -384,6 +397,24 @@ def replay_path(
     if what_if:
         _what_if(result, inputs, qtables, config)
     return result
+
+
+def _recorded_stop(inputs: RunInputs, link: ReplayLink, result: ReplayResult) -> Callable[[], bool]:
+    """The recorded run's stop request (SIGINT, a campaign's time limit), at the same point.
+
+    The controller polls `stop_requested` at fixed places, so a stop first seen after N
+    incoming messages is reproduced by answering True once N have been delivered; the
+    record has to say N (run.json summary "stop_after_messages")."""
+    summary = inputs.run_json.get("summary") or {}
+    after = summary.get("stop_after_messages")
+    if isinstance(after, int):
+        return lambda: link.delivered >= after
+    if inputs.run_json.get("end_reason") == "interrupted":
+        result.notes.append(
+            "the recorded run was stopped, but its record does not say when "
+            "(summary.stop_after_messages): the replay runs on to the end of the log"
+        )
+    return lambda: False
 
 
 class _LogTap:

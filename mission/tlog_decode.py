@@ -24,6 +24,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 _HEADER_V1, _HEADER_V2 = mavlink.HEADER_LEN_V1, mavlink.HEADER_LEN_V2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+# pymavlink's own handle on fastcrc's CRC-16/MCRF4XX (None without fastcrc: x25crc then)
+_FASTCRC = getattr(mavlink, "mcrf4xx", None)
+_CRC_INIT = 0xFFFF
 # pymavlink keeps `_payload` as msgbuf[6:-2] for both versions; mirrored for identical objects
 _PAYLOAD_FROM = mavlink.HEADER_LEN_V1
 
@@ -40,7 +43,9 @@ _PLAIN_ATTRIBUTES = _plain_attributes()
 class _Plan:
     """How to turn one message type's unpacked payload tuple into constructor arguments."""
 
-    __slots__ = ("base", "cls", "crc_extra", "fields", "names", "size", "strings", "unpack")
+    __slots__ = (
+        "base", "cls", "crc_extra", "direct", "fields", "names", "size", "strings", "unpack",
+    )  # fmt: skip
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
@@ -67,6 +72,13 @@ class _Plan:
             type(made[n]) is type(a) and made[n] == a for n, a in zip(self.names, args, strict=True)
         )
         self.base = {k: made[k] for k in extra} if plain else None
+        # no arrays, no strings: the unpacked tuple maps straight onto the field names
+        self.direct: tuple[str, ...] | None = None
+        if self.base is not None and not self.strings and sum(lengths) == len(lengths):
+            wire = [""] * len(order)
+            for i, name in enumerate(self.names):
+                wire[order[i]] = name
+            self.direct = tuple(wire)
 
 
 def _picker(picks: list[tuple[int, int]], sample: tuple[Any, ...]) -> Callable[[tuple], list]:
@@ -118,12 +130,19 @@ class FastDecoder:
         if mlen != len(frame) - header_len - 2:
             raise mavlink.MAVError(f"invalid MAVLink message length {mlen} for msgId={msg_id}")
         crc = frame[-2] | frame[-1] << 8
-        if mavlink.x25crc(frame[1:-2] + plan.crc_extra).crc != crc:
+        covered = frame[1:-2] + plan.crc_extra
+        if (_FASTCRC(covered, _CRC_INIT) if _FASTCRC else mavlink.x25crc(covered).crc) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
         payload = frame[header_len:-2]
         if len(payload) != plan.size:
             # MAVLink2 drops trailing zero bytes; extensions unknown to this dialect are cut
             payload = (payload + bytes(plan.size))[: plan.size]
+        if plan.direct is not None:
+            msg = object.__new__(plan.cls)
+            state = msg.__dict__
+            state.update(plan.base)
+            state.update(zip(plan.direct, plan.unpack(payload), strict=True))
+            return self._finish(msg, state, frame, crc, msg_id, flags, compat, mlen, seq, src, comp)
         args = plan.fields(plan.unpack(payload))
         for i in plan.strings:
             args[i] = args[i].rstrip(b"\x00")
@@ -141,10 +160,15 @@ class FastDecoder:
             state = msg.__dict__
             state.update(plan.base)
             state.update(zip(plan.names, args, strict=True))
-        state["_signed"] = False
+        return self._finish(msg, state, frame, crc, msg_id, flags, compat, mlen, seq, src, comp)
+
+    @staticmethod
+    def _finish(msg: Any, state: dict[str, Any], frame: bytes, crc: int, *header: int) -> Any:
+        """What decode() sets after construction: buffers, CRC, header."""
         buf = bytearray(frame)
+        state["_signed"] = False
         state["_msgbuf"] = buf
         state["_payload"] = buf[_PAYLOAD_FROM:-2]
         state["_crc"] = crc
-        state["_header"] = mavlink.MAVLink_header(msg_id, flags, compat, mlen, seq, src, comp)
+        state["_header"] = mavlink.MAVLink_header(*header)
         return msg

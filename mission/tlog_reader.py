@@ -148,12 +148,8 @@ class TlogReader:
 
     def _check(self, data: mmap.mmap, p: int, n: int) -> tuple[int, bool]:
         """(msg id, CRC ok) of the frame at `p`, `n` bytes; CRC unknown (False) for unknown ids."""
-        if data[p] == _MAGIC_V2:
-            msg_id = data[p + 7] | data[p + 8] << 8 | data[p + 9] << 16
-            sig = _SIGNATURE_LEN if data[p + 2] & _SIGNED else 0
-        else:
-            msg_id = data[p + 5]
-            sig = 0
+        msg_id = _msg_id(data, p)
+        sig = _SIGNATURE_LEN if data[p] == _MAGIC_V2 and data[p + 2] & _SIGNED else 0
         extra = _CRC_EXTRA.get(msg_id)
         if extra is None:
             return msg_id, False
@@ -210,9 +206,10 @@ class TlogReader:
                 p = q
                 continue
             (ts,) = unpack_ts(data, p)
-            if wanted is not None:
-                msg_id, ok = self._check(data, m, n)
-                if ok and msg_id not in wanted:
+            if wanted is not None and _msg_id(data, m) not in wanted:
+                # not decoded, but its CRC still decides whether the reader is in step
+                _, ok = self._check(data, m, n)
+                if ok:
                     stats.filtered += 1
                     last_ts = ts
                     p = m + n
@@ -242,6 +239,13 @@ class TlogReader:
             stats.messages += 1
             yield TlogRecord(ts, msg, source, p)
             p = m + n
+
+
+def _msg_id(data: mmap.mmap, m: int) -> int:
+    """The message id in the header of the frame starting at `m`."""
+    if data[m] == _MAGIC_V2:
+        return data[m + 7] | data[m + 8] << 8 | data[m + 9] << 16
+    return data[m + 5]
 
 
 def _unknown_source(data: mmap.mmap, m: int) -> tuple[int, int]:

@@ -190,8 +190,11 @@ def test_truncated_run_log_replays_up_to_the_damage(virtual_run, tmp_path):
     assert result.damage[0].offset == records[len(records) // 2].offset
     assert result.summary.end_reason == "link_lost"
     assert 0 < result.updates < UPDATES
-    # everything up to the damage agrees; the rest of the recording is reported missing
-    assert {m.kind for m in result.mismatches} <= {"missing", "table", "update"}
+    # every command both sides have agrees; only the count differs at the cut (the log lost
+    # the commands sent after the cut, replay lost the updates after it)
+    assert not [m for m in result.mismatches if m.kind == "command"]
+    updates = [m for m in result.mismatches if m.kind == "update"]
+    assert [m.where for m in updates] == ["number of updates"]
 
 
 def test_bare_tlog_gives_telemetry_and_sweeps(virtual_run, tmp_path):
