@@ -143,6 +143,7 @@ class MotionConfig:
     wheel_diameter_m: float
     speed_rpm: tuple[float, ...]
     zone0_cm: float
+    look_ahead: bool
 
     def speed_m_s(self, level: int) -> float:
         """Table VI: speed level -> wheel RPM -> ground speed (m/s) for this wheel."""

@@ -223,7 +223,7 @@ class _Run:
         if st.turn_in_place and decision.sector != 0:
             v.set_target(target, 0.0)
             self.latency_s.append(time.perf_counter() - wall0)
-            look_from = self.head.move_to(0)  # look ahead while turning: overlaps the turn
+            look_from = self._look_ahead()  # the head move overlaps the turn
             turned = v.wait_until(
                 lambda: (
                     abs(heading_error_deg(target, v.heading_deg())) <= st.turn_tolerance_deg
@@ -235,13 +235,15 @@ class _Run:
         else:
             v.set_target(target, speed)
             self.latency_s.append(time.perf_counter() - wall0)
-            look_from = self.head.move_to(0)
+            look_from = self._look_ahead()
         v.set_target(target, speed)
         t_drive = v.time_s or 0.0
         end = t_drive + m.step_s
         rng = self.sensors.range
 
         def blocked() -> bool:
+            if look_from is None:
+                return False  # the head is not looking ahead: no cut-short evidence
             r = rng.latest
             return r is not None and r.time_s >= look_from and r.value <= m.zone0_cm
 
@@ -260,6 +262,11 @@ class _Run:
             "drive_s": (v.time_s or 0.0) - t_drive - m.stop_s,
             "cut_short": cut,
         }
+
+    def _look_ahead(self) -> float | None:
+        """Point the head at the bow for the drive (motion.look_ahead); the vehicle time
+        from which its range readings are valid, or None when the head stays where it is."""
+        return self.head.move_to(0) if self.config.motion.look_ahead else None
 
     def _check_stop(self) -> None:
         if self.stop_requested():

@@ -130,3 +130,13 @@ def test_damaged_table_file_is_an_error_not_a_fresh_start(tmp_path):
         run_mission(VirtualLink(sim.connect()), cfg, policy(cfg), tmp_path / "r",
                     qtables_path=qfile)  # fmt: skip
     assert qfile.read_bytes() == b"not a table"
+
+
+def test_without_look_ahead_sweeps_alternate_through_the_run(tmp_path):
+    cfg = config(run={"max_updates": 3}, motion={"look_ahead": False})
+    cap = Capture()
+    link = VirtualLink(VirtualSitl("indoor", seed=2).connect(), recorder=cap)
+    run_mission(link, cfg, policy(cfg))
+    pwms = [int(f[5]) for t, f in cap.sent if t == "COMMAND_LONG" and f[2] == 183]
+    cal = list(cfg.head.pwm_us)
+    assert pwms == (cal + cal[::-1]) * 2  # 4 sweeps (3 updates), never an idle swing back
