@@ -46,6 +46,8 @@ def policy_for(cfg) -> HuMAQ:
 
 
 def report(title: str, s: RunSummary) -> None:
+    if not s.updates:
+        raise SystemExit(f"{title}: the run made no update ({s.end_reason}: {s.detail})")
     lat_ms = [x * 1000 for x in s.decision_latency_s]
     sweeps = s.sweep_s[1:] or s.sweep_s  # the first starts from an unknown head position
     print(f"== {title}")
