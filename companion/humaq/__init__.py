@@ -1,7 +1,25 @@
 """The HuMAQ learning core: pure and synchronous (no I/O except Q-table storage).
 
-Build a policy with `HuMAQ(load_humaq_config(overrides), numpy.random.default_rng(seed))`;
-store its state with `qtables.save_state` / `qtables.load_state`.
+Modules, each with one job:
+- `config`    typed configuration; defaults in `defaults.toml`; `load_humaq_config(overrides)`
+- `states`    the agents' state encodings and the repetition percept (`perceive`)
+- `agents`    Q tables with visit counts, Watkins/Sarsa updates, action selection, rewards
+- `arbiters`  `Arbiter` interface: `priority` (the paper's Modifier), `sum_q`, `w_learning`
+- `learner`   `HuMAQ`, the `types.Policy` the controller runs; `describe(decision)`
+- `qtables`   atomic, versioned, checksummed files: `save_state` / `load_state`
+- `tablediff` entries increased / decreased against an earlier state (paper Tables VIII-XII)
+
+Typical use (controller):
+
+    policy = HuMAQ(load_humaq_config(user_table), numpy.random.default_rng(seed))
+    try:
+        policy.load_state_dict(load_state(path)[0])
+    except QTableMissingError:
+        pass                                  # first run: the seeded random table
+    policy.begin_run(run_index)
+    decision = policy.decide(obs)             # act, sweep again, then
+    record = policy.learn(next_obs, reached_goal)
+    policy.end_run(); save_state(path, policy.state_dict(), {"seed": seed})
 """
 
 from companion.humaq.arbiters import ARBITERS, Arbiter, make_arbiter

@@ -43,10 +43,17 @@ class QTable:
 
     @classmethod
     def random(
-        cls, n_states: int, n_actions: int, learning: LearningConfig, rng: np.random.Generator
+        cls,
+        n_states: int,
+        n_actions: int,
+        learning: LearningConfig,
+        rng: np.random.Generator,
+        offset: float = 0.0,
     ) -> QTable:
-        """Set A's seeded random table."""
-        values = rng.uniform(learning.init_low, learning.init_high, size=(n_states, n_actions))
+        """Set A's seeded random table: uniform in [init_low, init_high) plus `offset`."""
+        values = offset + rng.uniform(
+            learning.init_low, learning.init_high, size=(n_states, n_actions)
+        )
         return cls(values, np.zeros((n_states, n_actions), dtype=np.int64))
 
     @property

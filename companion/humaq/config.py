@@ -30,6 +30,19 @@ def _rng(lo: float | None = None, hi: float | None = None, **extra: Any) -> dict
 
 
 @dataclass(frozen=True)
+class InitOffsetConfig:
+    """Per-agent shift of the initial random table (optimistic initial values)."""
+
+    goal: float = field(metadata=_rng())
+    obstacle: float = field(metadata=_rng())
+    hunger: float = field(metadata=_rng())
+
+    def of(self, agent: str) -> float:
+        """The offset of agent `agent` ("goal", "obstacle" or "hunger")."""
+        return float(getattr(self, agent))
+
+
+@dataclass(frozen=True)
 class LearningConfig:
     """Watkins update: discount, learning-rate schedule, initial random table."""
 
@@ -39,6 +52,7 @@ class LearningConfig:
     beta_min: float = field(metadata=_rng(0.0, 1.0))
     init_low: float = field(metadata=_rng())
     init_high: float = field(metadata=_rng())
+    init_offset: InitOffsetConfig
 
     def beta(self, visits: int) -> float:
         """Learning rate for the update of a (state, action) pair already updated `visits` times."""
@@ -313,6 +327,7 @@ __all__ = [
     "HumaqConfig",
     "HumaqConfigError",
     "HungerConfig",
+    "InitOffsetConfig",
     "LearningConfig",
     "RepetitionConfig",
     "RewardsConfig",

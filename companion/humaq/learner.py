@@ -61,7 +61,13 @@ class HuMAQ:
         widths = self.arbiter.action_widths()
         self.agents: dict[str, Agent] = {
             name: AGENT_TYPES[name](
-                QTable.random(AGENT_TYPES[name].n_states, widths[name], config.learning, rng)
+                QTable.random(
+                    AGENT_TYPES[name].n_states,
+                    widths[name],
+                    config.learning,
+                    rng,
+                    config.learning.init_offset.of(name),
+                )
             )
             for name in AGENT_NAMES
         }

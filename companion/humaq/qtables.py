@@ -19,6 +19,7 @@ backup to fall back on.
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import json
 import os
@@ -36,6 +37,7 @@ VERSION = 1
 HEADER_MEMBER = "__header__"
 BACKUP_SUFFIX = ".bak"
 _SEP = "/"  # nested keys -> member names "agents/goal/q"
+FILE_MODE = 0o644
 
 
 class QTableError(Exception):
@@ -145,6 +147,7 @@ def _atomic_write(path: Path, write: Any) -> None:
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     tmp = Path(tmp_name)
     try:
+        os.fchmod(fd, FILE_MODE)  # mkstemp makes 0600; tables are not secrets
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -173,7 +176,7 @@ def _fsync_dir(directory: Path) -> None:
 def _remove_stale_temps(path: Path) -> None:
     """Temp files left by a writer killed mid-save (one writer per file is assumed)."""
     for name in (path.name, backup_path(path).name):
-        for stale in path.parent.glob(f".{name}.*.tmp"):
+        for stale in path.parent.glob(f".{glob.escape(name)}.*.tmp"):
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
 

@@ -70,6 +70,13 @@ def test_initial_table_is_seeded_random_in_the_configured_range():
     assert np.unique(goal).size == goal.size
 
 
+def test_init_offset_shifts_one_agents_initial_table():
+    cfg = load_humaq_config({"learning": {"init_offset": {"goal": 18.0}}})
+    tables = HuMAQ(cfg, np.random.default_rng(3)).tables()
+    assert tables["goal"].min() >= 17.0 and tables["goal"].max() < 19.0
+    assert tables["obstacle"].max() < CFG.learning.init_high
+
+
 def test_update_record_reports_exact_q_changes():
     p = fresh()
     before = {n: t.copy() for n, t in p.tables().items()}
