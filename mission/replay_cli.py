@@ -1,20 +1,11 @@
 """`humaq replay RUN_DIR|TLOG`: what happened in a recorded run, and why.
 
 Re-runs the companion's controller and HuMAQ core on the recorded messages and prints each
-update (sweep, states, decision, rewards), the end of the run and what the log held.
+update (sweep, states, decision, rewards), how the run ended and what the log held. With
+--qtables/--config on a run directory it evaluates other tables or settings on the recorded
+sweeps (what-if); on a bare tlog they are the recorded run's own inputs.
 
-  --verify          check the replayed commands against the logged ones and the final tables
-                    against qtables_final.npz (exit code 1 on any mismatch)
-  --qtables FILE    with a run directory: evaluate these tables on the recorded sweeps
-                    (what-if); with a bare tlog: the run's initial tables
-  --config FILE     with a run directory: settings laid over the recorded ones (what-if);
-                    with a bare tlog: the run's configuration
-  --plot DIR        trajectory.png, sweeps.png, q_changes.png
-  --mission NAME    draw the mission's lamp and obstacles (default: run.json's "mission")
-  --json            last stdout line: a JSON object (messages, updates, mismatches,
-                    skipped_bytes, messages_per_s, ...)
-
-Exit codes: 0 replayed (and verified), 1 verification found mismatches, 2 bad input.
+Exit codes: 0 replayed (and verified), 1 --verify found mismatches, 2 bad input.
 Nothing is written except the plots: the run directory and tables are only read.
 """
 
@@ -43,17 +34,41 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="humaq replay",
         description="Mission log replay and verification of a recorded HuMAQ run.",
-        epilog=__doc__.split("\n\n", 1)[1],
+        epilog=__doc__.split("\n\n", 2)[2],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("source", metavar="RUN_DIR|TLOG", help="a run directory or a tlog file")
-    p.add_argument("--qtables", type=Path, metavar="FILE")
-    p.add_argument("--config", type=Path, metavar="FILE")
-    p.add_argument("--verify", action="store_true")
-    p.add_argument("--plot", type=Path, metavar="DIR")
-    p.add_argument("--mission", metavar="NAME|FILE")
-    p.add_argument("--settings", type=Path, metavar="FILE", help="replay settings TOML")
-    p.add_argument("--json", action="store_true")
+    p.add_argument(
+        "--qtables",
+        type=Path,
+        metavar="FILE",
+        help="what-if tables (run directory) or the run's initial tables (bare tlog)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="what-if settings laid over the recorded ones (run directory) or the run's "
+        "configuration (bare tlog)",
+    )
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="check replayed commands against the log and final tables against qtables_final.npz",
+    )
+    p.add_argument("--plot", type=Path, metavar="DIR", help="write trajectory/sweeps/Q plots")
+    p.add_argument(
+        "--mission",
+        metavar="NAME|FILE",
+        help="mission whose lamp and obstacles the trajectory shows (default: run.json's)",
+    )
+    p.add_argument(
+        "--settings",
+        type=Path,
+        metavar="FILE",
+        help="replay settings TOML over mission/replay_defaults.toml",
+    )
+    p.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no per-update lines")
     return p
 

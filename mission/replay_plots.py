@@ -118,20 +118,29 @@ def plot_sweeps(result: ReplayResult, path: Path, settings: PlotSettings) -> Non
 
 
 def plot_q_changes(result: ReplayResult, path: Path, settings: PlotSettings) -> None:
-    """Per agent: the summed |ΔQ| of each update, and the cumulative count of changed entries."""
+    """Per agent: the summed |ΔQ| of each update, and how many entries stand above / below
+    their value at the start of the run (the paper's Tables VIII-IX measure, as it grows)."""
     fig, axes = _figure(settings, 2, 1)
     updates = [s.record.index for s in result.steps]
-    for name in AGENT_ORDER:
-        deltas, counts = [], []
+    for k, name in enumerate(AGENT_ORDER):
+        color = f"C{k}"
+        start: dict[tuple[int, int], float] = {}
+        now: dict[tuple[int, int], float] = {}
+        deltas, above, below = [], [], []
         for s in result.steps:
             changes = s.record.q_changes.get(name, [])
             deltas.append(sum(abs(new - old) for _state, _action, old, new in changes))
-            counts.append(len(changes))
+            for state, action, old, new in changes:
+                start.setdefault((state, action), old)
+                now[(state, action)] = new
+            above.append(sum(1 for key, v in now.items() if v > start[key]))
+            below.append(sum(1 for key, v in now.items() if v < start[key]))
         if updates:
-            axes[0].plot(updates, deltas, marker=".", label=name)
-            axes[1].plot(updates, np.cumsum(counts), label=name)
+            axes[0].plot(updates, deltas, marker=".", color=color, label=name)
+            axes[1].plot(updates, above, color=color, label=f"{name} increased")
+            axes[1].plot(updates, below, color=color, linestyle="--", label=f"{name} decreased")
     axes[0].set_ylabel("|ΔQ| per update")
-    axes[1].set_ylabel("Q updates (cumulative)")
+    axes[1].set_ylabel("Q entries vs run start")
     axes[1].set_xlabel("update")
     for ax in axes:
         if updates:
