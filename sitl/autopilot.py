@@ -114,6 +114,12 @@ class Autopilot:
     def mode_name(self) -> str:
         return MODES.get(self.mode, str(self.mode))
 
+    @property
+    def max_turn_rate(self) -> float:
+        """ATC_STR_RAT_MAX in rad/s (what full steering output means)."""
+        self._refresh_params()
+        return self._max_rate
+
     def base_mode(self) -> int:
         bm = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.mode in _MANUAL_INPUT_MODES:
@@ -200,13 +206,13 @@ class Autopilot:
         if cmd == mav.MAV_CMD_DO_SET_SERVO:
             return self._do_set_servo(int(p[0]), int(p[1]))
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return sim.set_message_interval(link, int(p[0]), p[1])
+            return sim.protocol.set_message_interval(link, int(p[0]), p[1])
         if cmd == mav.MAV_CMD_REQUEST_MESSAGE:
-            return sim.request_message(link, int(p[0]))
+            return sim.protocol.request_message(link, int(p[0]))
         if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return sim.request_message(link, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            return sim.protocol.request_message(link, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         if cmd == mav.MAV_CMD_GET_HOME_POSITION:
-            return sim.request_message(link, mav.MAVLINK_MSG_ID_HOME_POSITION)
+            return sim.protocol.request_message(link, mav.MAVLINK_MSG_ID_HOME_POSITION)
         if cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return mav.MAV_RESULT_ACCEPTED if self.set_mode(RTL) else mav.MAV_RESULT_FAILED
         if cmd == mav.MAV_CMD_DO_REPOSITION and is_int:

@@ -46,6 +46,9 @@ _SENSORS = (
     | mav.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 
+# SERVOn_FUNCTION values of the drive outputs (ArduPilot SRV_Channel::Aux_servo_function_t)
+_THROTTLE_LEFT, _THROTTLE_RIGHT, _THROTTLE, _STEERING = 73, 74, 70, 26
+
 FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | mav.FIRMWARE_VERSION_TYPE_DEV
 CAPABILITIES = (
     mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -87,6 +90,8 @@ class Telemetry:
         self._cache: dict[int, mav.MAVLink_message] = {}
         self._cache_tick = -1
         self._range_rev = -1
+        self._motor_map_rev = -1
+        self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
         self._range = (0, 0, 0)
         self.builders: dict[int, Callable[[], mav.MAVLink_message | None]] = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
@@ -262,10 +267,44 @@ class Telemetry:
 
     def servo_output_raw(self) -> mav.MAVLink_message:
         sim = self.sim
-        pwm = sim.motor_pwm()
+        pwm = self.motor_pwm()
         return mav.MAVLink_servo_output_raw_message(
             round(sim.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:16]
         )
+
+    def _motor_map(self) -> list[tuple[int, int, float, float, float]]:
+        """(output index, function, trim, +span, -span) of motor outputs, per param revision."""
+        p = self.sim.params
+        if self._motor_map_rev != p.revision:
+            self._motor_map_rev = p.revision
+            outputs = []
+            for i in range(len(self.sim.autopilot.servo_pwm)):
+                n = i + 1
+                function = int(p.get(f"SERVO{n}_FUNCTION"))
+                if function in (_THROTTLE_LEFT, _THROTTLE_RIGHT, _THROTTLE, _STEERING):
+                    trim = p.get(f"SERVO{n}_TRIM")
+                    up, down = p.get(f"SERVO{n}_MAX") - trim, trim - p.get(f"SERVO{n}_MIN")
+                    outputs.append((i, function, trim, up, down))
+            self._motor_map_cache = outputs
+        return self._motor_map_cache
+
+    def motor_pwm(self) -> list[int]:
+        """SERVO_OUTPUT_RAW values: motors from the demands, others as last commanded."""
+        ap = self.sim.autopilot
+        out = list(ap.servo_pwm)
+        throttle = ap.speed_demand / self.sim.cfg.rover.max_speed_mps if ap.armed else 0.0
+        max_rate = ap.max_turn_rate
+        steer = self.sim.body.turn_rate / max_rate if ap.armed and max_rate > 0 else 0.0
+        mix = {
+            _THROTTLE_LEFT: throttle + steer,
+            _THROTTLE_RIGHT: throttle - steer,
+            _THROTTLE: throttle,
+            _STEERING: steer,
+        }
+        for i, function, trim, up, down in self._motor_map():
+            x = max(-1.0, min(1.0, mix[function]))
+            out[i] = round(trim + x * (up if x > 0 else down))
+        return out
 
     def system_time(self) -> mav.MAVLink_message:
         sim = self.sim
