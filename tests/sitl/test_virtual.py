@@ -401,3 +401,13 @@ def test_do_reposition_and_position_target_drive_to_a_point():
     c.run(10.0)
     t = sitl.truth()
     assert math.hypot(t.x, t.y) <= 0.35  # back at the origin
+
+
+def test_a_client_that_never_reads_loses_packets_without_stalling_others():
+    sitl = VirtualSitl("indoor", config={"sim": {"tx_buffer_bytes": 2000}})
+    sleeper = sitl.connect()  # never reads
+    reader = Client(sitl)
+    reader.run(20.0)
+    assert len(reader.of("HEARTBEAT")) >= 20  # unaffected
+    assert sleeper.link.tx_overflow > 0 and sleeper.link.pending() <= 2000
+    assert sleeper.read()[0] == 0xFD  # what it kept are whole frames, oldest first
