@@ -19,6 +19,7 @@ import re
 import subprocess
 import sys
 import time
+import timeit
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -126,6 +127,19 @@ def bench_virtual(sim_seconds: float, decode: bool) -> tuple[float, float, int]:
     return sitl.time_s / wall, sitl.time_s / cpu, client.received_bytes
 
 
+def reference_costs() -> tuple[float, float]:
+    """pymavlink's own ATTITUDE encode / decode times (µs): the machine's speed right now, so
+    figures from runs on a loaded or a quiet machine can be compared."""
+    m = mav.MAVLink(None, 1, 1)
+    msg = mav.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    buf = msg.pack(m)
+    parser = mav.MAVLink(None)
+    n = 20000
+    enc = min(timeit.repeat(lambda: msg.pack(m), number=n, repeat=5)) / n
+    dec = min(timeit.repeat(lambda: parser.parse_buffer(buf), number=n, repeat=5)) / n
+    return enc * 1e6, dec * 1e6
+
+
 LISTEN = re.compile(r"humaq-sitl listening tcp:\S+:(\d+)")
 
 
@@ -197,6 +211,10 @@ def main() -> int:
     ap.add_argument("--skip-tcp", action="store_true")
     args = ap.parse_args()
 
+    enc_us, dec_us = reference_costs()
+    print(
+        f"machine reference: pymavlink encode {enc_us:.1f} us, decode {dec_us:.1f} us per message"
+    )
     for decode in (False, True):
         rate, cpu_rate, nbytes = bench_virtual(args.sim_seconds, decode=decode)
         what = "client decodes" if decode else "raw bytes read"
