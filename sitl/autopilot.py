@@ -40,6 +40,9 @@ _AUTOPILOT_MODES = frozenset({5, 6, 8, 9, AUTO, RTL, SMART_RTL, GUIDED})  # is_a
 # modes that cannot be entered without a position estimate (GUIDED can: DESIGN §3)
 _NEED_POSITION = frozenset({5, 6, 7, 8, 9, AUTO, RTL, SMART_RTL})
 
+# AP_ServoRelayEvents::do_set_servo: none, RC pass-thru (manual), sprayer pump and spinner,
+# gripper, RCIN1..16; any other SERVOn_FUNCTION means "already in use"
+SERVO_FUNCTIONS_FREE_FOR_DO_SET_SERVO = frozenset({0, 1, 22, 23, 28, *range(51, 67)})
 GUIDED_TIMEOUT_S = 3.0  # mode_guided.cpp: hard-coded, not a parameter
 FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks
 UNSIGNED_ACCEPT_LIST = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS, mav.MAVLINK_MSG_ID_RADIO})
@@ -221,12 +224,12 @@ class Autopilot:
         return mav.MAV_RESULT_UNSUPPORTED
 
     def _do_set_servo(self, output: int, pwm: int) -> int:
-        """AP_ServoRelayEvents::do_set_servo: only outputs with no other function."""
+        """AP_ServoRelayEvents::do_set_servo: only outputs not driven by another function."""
         sim = self.sim
         if not 1 <= output <= len(self.servo_pwm):
             return mav.MAV_RESULT_FAILED
         function = int(sim.params.get(f"SERVO{output}_FUNCTION"))
-        if not (function in (0, 1) or 51 <= function <= 66):
+        if function not in SERVO_FUNCTIONS_FREE_FOR_DO_SET_SERVO:
             sim.statustext(
                 mav.MAV_SEVERITY_INFO, f"ServoRelayEvent: Channel {output} is already in use"
             )
