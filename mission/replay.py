@@ -20,9 +20,7 @@ head sweeps seen in it (`mission.replay_telemetry`).
 from __future__ import annotations
 
 import bisect
-import json
 import time
-import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,31 +29,24 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.config import CompanionConfig, ConfigError, load_config, with_overrides
+from companion.config import CompanionConfig, load_config
 from companion.controller import RunSummary, run_mission
-from companion.humaq import (
-    HuMAQ,
-    HumaqConfigError,
-    PolicyStateError,
-    QTableError,
-    load_humaq_config,
-    load_state,
-)
-from companion.humaq.types import Decision, Observation, UpdateRecord
 from companion.link import Identity
 from mission import replay_telemetry
+from mission.replay_inputs import ReplayError, RunInputs, resolve_inputs
 from mission.replay_link import ReplayLink
+from mission.replay_policy import RecordingPolicy, Step, build_policy
 from mission.replay_settings import ReplaySettings, load_settings
 from mission.replay_telemetry import Telemetry, TelemetryBuilder
-from mission.replay_verify import NOT_COMPARED, Mismatch, compare_commands, compare_tables
+from mission.replay_verify import (
+    NOT_COMPARED,
+    Mismatch,
+    compare_commands,
+    compare_tables,
+    compare_updates,
+)
+from mission.replay_whatif import WhatIfDiff, what_if
 from mission.tlog_reader import Damage, TlogError, TlogReader
-
-TLOG_NAME = "mavlink.tlog"
-CONFIG_NAME = "config.toml"
-RUN_JSON = "run.json"
-INITIAL_TABLES = "qtables_initial.npz"
-FINAL_TABLES = "qtables_final.npz"
-UPDATES_NAME = "updates.jsonl"
 
 # What the telemetry-only report reads; everything else is validated but not decoded.
 TELEMETRY_MSG_IDS = frozenset(
@@ -66,54 +57,15 @@ TELEMETRY_MSG_IDS = frozenset(
         "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
     )
 )  # fmt: skip
-REPLAY_MSG_IDS = TELEMETRY_MSG_IDS  # the ids the bench times a filtered read with
 
 
-class ReplayError(ValueError):
-    """The input cannot be replayed (missing directory, not a tlog, damaged tables)."""
-
-
-@dataclass
-class RunInputs:
-    """What a replay starts from; anything unknown is None."""
-
-    tlog: Path
-    run_dir: Path | None = None
-    config: CompanionConfig | None = None
-    initial_state: dict[str, Any] | None = None
-    final_state: dict[str, Any] | None = None
-    run_json: dict[str, Any] = field(default_factory=dict)
-    recorded_updates: list[dict[str, Any]] = field(default_factory=list)
-
-    @property
-    def can_rerun(self) -> bool:
-        """The controller can be re-run: configuration known (tables may be seeded fresh)."""
-        return self.config is not None
-
-
-@dataclass(frozen=True)
-class Step:
-    """One replayed update: what the policy saw, decided and learned."""
-
-    obs: Observation
-    decision: Decision
-    next_obs: Observation
-    reached_goal: bool
-    record: UpdateRecord
-    sends_before: int  # replayed commands (without heartbeats) sent before this decision
-
-
-@dataclass(frozen=True)
-class WhatIfDiff:
-    """An update where the alternative policy would have decided differently."""
-
-    update: int
-    recorded: dict[str, Any]
-    alternative: dict[str, Any]
+__all__ = ["ReplayError", "ReplayResult", "replay_path"]
 
 
 @dataclass
 class ReplayResult:
+    """Everything a replay found; `to_json` is the CLI's --json line."""
+
     source: str
     mode: str  # "verify", "replay" or "telemetry"
     messages: int = 0
@@ -178,136 +130,6 @@ class ReplayResult:
         }
 
 
-# -- inputs -------------------------------------------------------------------------------
-
-
-def _load_tables(path: Path) -> dict[str, Any]:
-    try:
-        state, _meta = load_state(path)
-    except QTableError as exc:
-        raise ReplayError(str(exc)) from None
-    return state
-
-
-def resolve_inputs(
-    source: str | Path, *, config_path: Path | None = None, qtables_path: Path | None = None
-) -> RunInputs:
-    """A run directory's record, or a bare tlog with an optional config and initial tables."""
-    src = Path(source)
-    if src.is_dir():
-        tlog = src / TLOG_NAME
-        if not tlog.is_file():
-            raise ReplayError(f"{src}: not a run directory (expected {TLOG_NAME} in it)")
-        inputs = RunInputs(tlog=tlog, run_dir=src)
-        if (src / RUN_JSON).is_file():
-            try:
-                inputs.run_json = json.loads((src / RUN_JSON).read_text())
-            except json.JSONDecodeError as exc:
-                raise ReplayError(f"{src / RUN_JSON}: not valid JSON ({exc})") from None
-        if (src / CONFIG_NAME).is_file():
-            inputs.config = _config(src / CONFIG_NAME)
-        if (src / INITIAL_TABLES).is_file():
-            inputs.initial_state = _load_tables(src / INITIAL_TABLES)
-        if (src / FINAL_TABLES).is_file():
-            inputs.final_state = _load_tables(src / FINAL_TABLES)
-        if (src / UPDATES_NAME).is_file():
-            inputs.recorded_updates = _read_updates(src / UPDATES_NAME)
-        return inputs
-    if not src.exists():
-        raise ReplayError(f"{src}: no such run directory or tlog")
-    # a bare tlog: --config / --qtables describe the recorded run itself
-    inputs = RunInputs(tlog=src)
-    if config_path is not None:
-        inputs.config = _config(config_path)
-    if qtables_path is not None:
-        inputs.initial_state = _load_tables(qtables_path)
-    return inputs
-
-
-def _config(path: Path) -> CompanionConfig:
-    try:
-        return load_config(path)
-    except ConfigError as exc:
-        raise ReplayError(str(exc)) from None
-
-
-def _read_updates(path: Path) -> list[dict[str, Any]]:
-    out = []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            # the companion stopped mid-line (power loss): keep what came before
-            if n == len(path.read_text().splitlines()):
-                break
-            raise ReplayError(f"{path}:{n}: not valid JSON") from None
-    return out
-
-
-# -- policy -------------------------------------------------------------------------------
-
-
-class RecordingPolicy:
-    """Wraps the replayed policy and keeps every (observation, decision, learning) step."""
-
-    def __init__(self, inner: HuMAQ, link: ReplayLink) -> None:
-        self.inner = inner
-        self.link = link
-        self.steps: list[Step] = []
-        self._open: tuple[Observation, Decision, int] | None = None
-
-    def begin_run(self, run_index: int) -> None:
-        self.inner.begin_run(run_index)
-
-    def decide(self, obs: Observation) -> Decision:
-        decision = self.inner.decide(obs)
-        self._open = (obs, decision, self.link.commands_sent)
-        return decision
-
-    def learn(self, next_obs: Observation, reached_goal: bool) -> UpdateRecord:
-        record = self.inner.learn(next_obs, reached_goal)
-        assert self._open is not None, "learn() without decide(): the controller broke protocol"
-        obs, decision, before = self._open
-        self.steps.append(Step(obs, decision, next_obs, reached_goal, record, before))
-        self._open = None
-        return record
-
-    def end_run(self) -> None:
-        self.inner.end_run()
-
-    def state_dict(self) -> dict[str, Any]:
-        return self.inner.state_dict()
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.inner.load_state_dict(state)
-
-
-def build_policy(
-    config: CompanionConfig, state: dict[str, Any] | None, recorded: dict[str, Any] | None = None
-) -> HuMAQ:
-    """The policy as the companion builds it for a run (`humaq companion`): HuMAQ with the
-    config's [humaq] table and a generator seeded with run.seed, then the initial tables.
-
-    `recorded` is run.json's optional "policy" entry, for runs whose policy was made
-    elsewhere (a campaign carries one policy through sets A-E): "humaq" is the effective core
-    configuration, "rng_state" the generator's `bit_generator.state` when the run began."""
-    recorded = recorded or {}
-    try:
-        hcfg = load_humaq_config(recorded.get("humaq", config.humaq))
-        arbiter = state.get("arbiter") if state else None
-        rng = np.random.default_rng(config.run.seed)
-        policy = HuMAQ(hcfg, rng, arbiter=arbiter)
-        if state is not None:
-            policy.load_state_dict(state)
-        if "rng_state" in recorded:
-            rng.bit_generator.state = recorded["rng_state"]
-    except (HumaqConfigError, PolicyStateError, KeyError, TypeError, ValueError) as exc:
-        raise ReplayError(f"cannot rebuild the run's policy: {exc}") from None
-    return policy
-
-
 def _identity(config: CompanionConfig | None, settings: ReplaySettings) -> Identity:
     if config is None:
         return Identity(settings.reader.companion_sysid, settings.reader.companion_compid)
@@ -341,7 +163,7 @@ def replay_path(
     """Replay a run directory or a tlog; see the module docstring. Raises ReplayError."""
     settings = settings or load_settings()
     inputs = resolve_inputs(source, config_path=config, qtables_path=qtables)
-    what_if = inputs.run_dir is not None and (qtables is not None or config is not None)
+    alternative = inputs.run_dir is not None and (qtables is not None or config is not None)
     ident = _identity(inputs.config, settings)
     companion = (ident.sysid, ident.compid)
     autopilot = (ident.target_sysid, ident.target_compid)
@@ -394,8 +216,9 @@ def replay_path(
     if verify:
         result.mode = "verify"
         _verify(result, inputs, tap.outgoing, link, policy, settings)
-    if what_if:
-        _what_if(result, inputs, qtables, config)
+    if alternative:
+        result.what_if = what_if(result.steps, inputs, qtables, config)
+        result.what_if_updates = len(result.steps)
     return result
 
 
@@ -483,7 +306,9 @@ def _verify(
     update_of = [bisect.bisect_right(bounds, i) for i in range(len(replayed))]
     result.commands_compared = min(len(recorded), len(replayed))
     result.mismatches.extend(compare_commands(recorded, replayed, update_of, vs.float_tolerance))
-    result.mismatches.extend(_compare_updates(inputs.recorded_updates, result.steps, vs))
+    result.mismatches.extend(
+        compare_updates(inputs.recorded_updates, result.steps, vs.float_tolerance)
+    )
     if inputs.final_state is None:
         result.notes.append("no qtables_final.npz: final tables not checked")
     else:
@@ -496,80 +321,3 @@ def _verify(
         )
         result.tables_identical = not table_diff
         result.mismatches.extend(table_diff)
-
-
-def _compare_updates(recorded: list[dict[str, Any]], steps: list[Step], vs: Any) -> list[Mismatch]:
-    """The per-update log against the replayed updates: sweeps, decision, rewards."""
-    out: list[Mismatch] = []
-    if not recorded:
-        return out
-    for rec, step in zip(recorded, steps, strict=False):
-        n = step.record.index
-        pairs = {
-            "sweep.light": (rec["sweep"]["light"], list(step.obs.sweep.light)),
-            "sweep.range_cm": (rec["sweep"]["range_cm"], list(step.obs.sweep.range_cm)),
-            "decision.sector": (rec["decision"]["sector"], step.decision.sector),
-            "decision.speed_level": (rec["decision"]["speed_level"], step.decision.speed_level),
-            "decision.shutdown": (rec["decision"]["shutdown"], step.decision.shutdown),
-            "rewards": (rec["rewards"], step.record.rewards),
-        }
-        for what, (a, b) in pairs.items():
-            if not _close(a, b, vs.float_tolerance):
-                out.append(Mismatch("update", n, what, a, b))
-    if len(recorded) != len(steps):
-        out.append(
-            Mismatch("update", min(len(recorded), len(steps)), "number of updates",
-                     len(recorded), len(steps))
-        )  # fmt: skip
-    return out
-
-
-def _close(a: Any, b: Any, tol: float) -> bool:
-    if isinstance(a, dict) and isinstance(b, dict):
-        return set(a) == set(b) and all(_close(a[k], b[k], tol) for k in a)
-    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
-        return len(a) == len(b) and all(_close(x, y, tol) for x, y in zip(a, b, strict=True))
-    if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
-        return a == b
-    if isinstance(a, int | float) and isinstance(b, int | float):
-        return abs(float(a) - float(b)) <= tol
-    return a == b
-
-
-# -- what-if ------------------------------------------------------------------------------
-
-
-def _decision_json(d: Decision) -> dict[str, Any]:
-    return {"shutdown": d.shutdown, "sector": d.sector, "speed_level": d.speed_level}
-
-
-def _what_if(
-    result: ReplayResult, inputs: RunInputs, qtables: Path | None, config: Path | None
-) -> None:
-    """Run the recorded observations through the alternative policy, open loop."""
-    assert inputs.config is not None
-    alt_cfg = inputs.config
-    if config is not None:
-        try:
-            overrides = tomllib.loads(Path(config).read_text())
-            alt_cfg = with_overrides(inputs.config, overrides)
-        except (OSError, tomllib.TOMLDecodeError, ConfigError) as exc:
-            raise ReplayError(f"{config}: cannot use as alternative settings: {exc}") from None
-    state = _load_tables(qtables) if qtables is not None else inputs.initial_state
-    alt = build_policy(alt_cfg, state)
-    alt.begin_run(alt_cfg.run.run_index)
-    diffs: list[WhatIfDiff] = []
-    threshold = alt_cfg.goal.light_threshold
-    for step in result.steps:
-        decision = alt.decide(step.obs)
-        if _decision_json(decision) != _decision_json(step.decision):
-            diffs.append(
-                WhatIfDiff(
-                    step.record.index, _decision_json(step.decision), _decision_json(decision)
-                )
-            )
-        next_obs = step.obs if decision.shutdown else step.next_obs
-        alt.learn(next_obs, max(next_obs.sweep.light) >= threshold)
-    alt.end_run()
-    result.what_if = diffs
-    result.what_if_updates = len(result.steps)

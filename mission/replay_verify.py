@@ -155,3 +155,44 @@ def compare_tables(
                 Mismatch("table", update, f"{name}: {int(differ.sum())} entries differ", None, None)
             )
     return out
+
+
+def compare_updates(
+    recorded: list[dict[str, Any]], steps: Sequence[Any], tolerance: float
+) -> list[Mismatch]:
+    """The per-update log (updates.jsonl) against the replayed steps (`replay_policy.Step`):
+    sweep, decision and rewards of each update."""
+    out: list[Mismatch] = []
+    if not recorded:
+        return out
+    for rec, step in zip(recorded, steps, strict=False):
+        n = step.record.index
+        pairs = {
+            "sweep.light": (rec["sweep"]["light"], list(step.obs.sweep.light)),
+            "sweep.range_cm": (rec["sweep"]["range_cm"], list(step.obs.sweep.range_cm)),
+            "decision.sector": (rec["decision"]["sector"], step.decision.sector),
+            "decision.speed_level": (rec["decision"]["speed_level"], step.decision.speed_level),
+            "decision.shutdown": (rec["decision"]["shutdown"], step.decision.shutdown),
+            "rewards": (rec["rewards"], step.record.rewards),
+        }
+        for what, (a, b) in pairs.items():
+            if not _close(a, b, tolerance):
+                out.append(Mismatch("update", n, what, a, b))
+    if len(recorded) != len(steps):
+        out.append(
+            Mismatch("update", min(len(recorded), len(steps)), "number of updates",
+                     len(recorded), len(steps))
+        )  # fmt: skip
+    return out
+
+
+def _close(a: Any, b: Any, tol: float) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return set(a) == set(b) and all(_close(a[k], b[k], tol) for k in a)
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_close(x, y, tol) for x, y in zip(a, b, strict=True))
+    if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
+        return a == b
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return abs(float(a) - float(b)) <= tol
+    return a == b

@@ -1,0 +1,91 @@
+"""The replayed run's policy: rebuilt as the companion built it, and watched step by step.
+
+`build_policy` reproduces `humaq companion`'s construction (HuMAQ, the config's [humaq] table,
+a generator seeded with run.seed, the initial tables); `RecordingPolicy` wraps it for the
+controller and keeps every (observation, decision, learning) step for the report, the
+verification and what-if.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from companion.config import CompanionConfig
+from companion.humaq import HuMAQ, HumaqConfigError, PolicyStateError, load_humaq_config
+from companion.humaq.types import Decision, Observation, UpdateRecord
+from mission.replay_inputs import ReplayError
+from mission.replay_link import ReplayLink
+
+
+@dataclass(frozen=True)
+class Step:
+    """One replayed update: what the policy saw, decided and learned."""
+
+    obs: Observation
+    decision: Decision
+    next_obs: Observation
+    reached_goal: bool
+    record: UpdateRecord
+    sends_before: int  # replayed commands (without heartbeats) sent before this decision
+
+
+class RecordingPolicy:
+    """Wraps the replayed policy and keeps every (observation, decision, learning) step."""
+
+    def __init__(self, inner: HuMAQ, link: ReplayLink) -> None:
+        self.inner = inner
+        self.link = link
+        self.steps: list[Step] = []
+        self._open: tuple[Observation, Decision, int] | None = None
+
+    def begin_run(self, run_index: int) -> None:
+        self.inner.begin_run(run_index)
+
+    def decide(self, obs: Observation) -> Decision:
+        decision = self.inner.decide(obs)
+        self._open = (obs, decision, self.link.commands_sent)
+        return decision
+
+    def learn(self, next_obs: Observation, reached_goal: bool) -> UpdateRecord:
+        record = self.inner.learn(next_obs, reached_goal)
+        assert self._open is not None, "learn() without decide(): the controller broke protocol"
+        obs, decision, before = self._open
+        self.steps.append(Step(obs, decision, next_obs, reached_goal, record, before))
+        self._open = None
+        return record
+
+    def end_run(self) -> None:
+        self.inner.end_run()
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.inner.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.inner.load_state_dict(state)
+
+
+def build_policy(
+    config: CompanionConfig, state: dict[str, Any] | None, recorded: dict[str, Any] | None = None
+) -> HuMAQ:
+    """The policy as the companion builds it for a run (`humaq companion`): HuMAQ with the
+    config's [humaq] table and a generator seeded with run.seed, then the initial tables.
+
+    `recorded` is run.json's optional "policy" entry, for runs whose policy was made
+    elsewhere (a campaign carries one policy through sets A-E): "humaq" is the effective core
+    configuration, "rng_state" the generator's `bit_generator.state` when the run began."""
+    recorded = recorded or {}
+    try:
+        hcfg = load_humaq_config(recorded.get("humaq", config.humaq))
+        arbiter = state.get("arbiter") if state else None
+        rng = np.random.default_rng(config.run.seed)
+        policy = HuMAQ(hcfg, rng, arbiter=arbiter)
+        if state is not None:
+            policy.load_state_dict(state)
+        if "rng_state" in recorded:
+            rng.bit_generator.state = recorded["rng_state"]
+    except (HumaqConfigError, PolicyStateError, KeyError, TypeError, ValueError) as exc:
+        raise ReplayError(f"cannot rebuild the run's policy: {exc}") from None
+    return policy
