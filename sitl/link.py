@@ -47,24 +47,39 @@ def _crc16(data: bytes) -> int:
     return _FAST_CRC(data, 0xFFFF) if _FAST_CRC is not None else mav.x25crc(data).crc
 
 
-def _grab_payload(
-    _mav: object, _crc_extra: int, payload: bytes, force_mavlink1: bool = False
-) -> bytes:
-    return payload
+_SCALAR, _ARRAY, _CHARS = 0, 1, 2
+_PAYLOAD_SPECS: dict[type, tuple[struct.Struct, tuple[tuple[str, int], ...]]] = {}
+
+
+def _payload_spec(cls: type) -> tuple[struct.Struct, tuple[tuple[str, int], ...]]:
+    """How pymavlink's generated `pack()` lays a message out: its wire-order fields, each a
+    scalar, an array (flattened) or a char array (packed from the raw bytes)."""
+    spec = _PAYLOAD_SPECS.get(cls)
+    if spec is None:
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        fields = []
+        for name, length in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+            if types[name] == "char":
+                fields.append((f"_{name}_raw", _CHARS))
+            else:
+                fields.append((name, _ARRAY if length else _SCALAR))
+        spec = _PAYLOAD_SPECS[cls] = (cls.unpacker, tuple(fields))
+    return spec
 
 
 def payload_of(msg: mav.MAVLink_message) -> bytes:
-    """The message's MAVLink2 payload (trailing zeros trimmed), computed once per message.
-
-    pymavlink's generated `pack()` builds the payload and hands it to `_pack` for framing;
-    shadowing `_pack` on the instance returns the payload, so one telemetry message built per
-    tick is serialised once however many links it goes to.
-    """
+    """The message's MAVLink2 payload (trailing zeros trimmed), computed once per message
+    object, so one telemetry message built per tick is serialised once for all links."""
     cached = msg.__dict__.get("_sitl_payload")
     if cached is None:
-        msg._pack = _grab_payload  # type: ignore[method-assign]
-        payload = msg.pack(None)
-        del msg._pack
+        packer, fields = _payload_spec(type(msg))
+        values: list = []
+        for name, kind in fields:
+            if kind == _ARRAY:
+                values.extend(getattr(msg, name))
+            else:
+                values.append(getattr(msg, name))
+        payload = packer.pack(*values)
         cached = payload.rstrip(b"\x00") or payload[:1]
         msg._sitl_payload = cached  # type: ignore[attr-defined]
     return cached
