@@ -14,11 +14,13 @@ key, so every method meets the same worlds and starts from the same random table
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import sys
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from multiprocessing import get_context
 from pathlib import Path
@@ -98,6 +100,7 @@ class TrialSpec:
     method_settings: dict[str, Any] = field(default_factory=dict)
     runner_settings: dict[str, Any] = field(default_factory=dict)
     q_change_tolerance: float = 0.0
+    defaults_digest: str = ""  # the packages' default settings this trial ran with (resume)
 
 
 def run_trial(spec: TrialSpec) -> list[RunResult]:
@@ -138,17 +141,50 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
     return results
 
 
+TRIAL_FILE = "trial.json"
+
+
+def _trial_path(spec: TrialSpec) -> Path:
+    return Path(spec.out_dir) / f"trial-{spec.trial:03d}" / TRIAL_FILE
+
+
+def run_and_keep_trial(spec: TrialSpec) -> tuple[TrialSpec, list[RunResult]]:
+    """run_trial, then record the trial's results beside its runs (atomic), so a campaign
+    that dies (a crash, a kill, a bad setting met by a later trial) keeps what it finished."""
+    results = run_trial(spec)
+    path = _trial_path(spec)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"spec": asdict(spec), "results": [r.to_json() for r in results]}))
+    tmp.replace(path)
+    return spec, results
+
+
+def finished_trial(spec: TrialSpec) -> list[RunResult] | None:
+    """The recorded results of `spec` if that very trial (same spec) already finished."""
+    path = _trial_path(spec)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if data.get("spec") != json.loads(json.dumps(asdict(spec))):
+        return None
+    return [RunResult.from_json(r) for r in data["results"]]
+
+
 # --- backends -------------------------------------------------------------------------------
 
 
-def _run_local(specs: Sequence[TrialSpec], workers: int) -> Iterator[list[RunResult]]:
+Finished = Iterator[tuple[TrialSpec, list[RunResult]]]
+
+
+def _run_local(specs: Sequence[TrialSpec], workers: int) -> Finished:
     if workers <= 1:
         for spec in specs:
-            yield run_trial(spec)
+            yield run_and_keep_trial(spec)
         return
     # spawn: workers start clean (no inherited threads, locks or open links)
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_trial, spec) for spec in specs]
+        futures = [pool.submit(run_and_keep_trial, spec) for spec in specs]
         try:
             for fut in as_completed(futures):
                 yield fut.result()
@@ -157,7 +193,7 @@ def _run_local(specs: Sequence[TrialSpec], workers: int) -> Iterator[list[RunRes
                 fut.cancel()
 
 
-def _run_ray(specs: Sequence[TrialSpec], address: str | None) -> Iterator[list[RunResult]]:
+def _run_ray(specs: Sequence[TrialSpec], address: str | None) -> Finished:
     try:
         import ray
     except ImportError as exc:  # the optional `cluster` extra
@@ -168,7 +204,7 @@ def _run_ray(specs: Sequence[TrialSpec], address: str | None) -> Iterator[list[R
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     try:
-        task = ray.remote(run_trial)
+        task = ray.remote(run_and_keep_trial)
         pending = [task.remote(spec) for spec in specs]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
@@ -194,6 +230,7 @@ class CampaignPlan:
     workers: int = 1
     backend: str = "local"
     address: str | None = None
+    resume: bool = False  # reuse trials DIR already holds for the very same spec
     settings: dict[str, Any] = field(default_factory=default_settings)
 
     def validate(self) -> None:
@@ -237,11 +274,22 @@ class CampaignPlan:
                 method_settings=self.method_settings(method),
                 runner_settings=copy.deepcopy(self.settings["runner"]),
                 q_change_tolerance=float(self.settings["campaign"]["q_change_tolerance"]),
+                defaults_digest=defaults_digest(),
             )
             for mission in self.missions
             for method in self.methods
             for t in range(self.trials)
         ]
+
+
+def defaults_digest() -> str:
+    """SHA-256 of the simulator's, companion's and learning core's default settings files:
+    a resumed campaign reuses a finished trial only if they have not changed since."""
+    h = hashlib.sha256()
+    for package, name in (("sitl", "defaults.toml"), ("companion", "defaults.toml"),
+                          ("companion.humaq", "defaults.toml")):  # fmt: skip
+        h.update(resources.files(package).joinpath(name).read_bytes())
+    return h.hexdigest()
 
 
 def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> None:
@@ -268,30 +316,37 @@ def run_campaign(
         _check_mission(mission)
     specs = plan.specs()
     plan.out_dir.mkdir(parents=True, exist_ok=True)
-    if plan.backend == "ray":
-        stream = _run_ray(specs, plan.address)
-    else:
-        stream = _run_local(specs, plan.workers)
-    collected: list[RunResult] = []
+    done: list[tuple[TrialSpec, list[RunResult]]] = []
+    todo = list(specs)
+    if plan.resume:
+        kept = [(spec, finished_trial(spec)) for spec in specs]
+        done = [(spec, r) for spec, r in kept if r is not None]
+        todo = [spec for spec, r in kept if r is None]
+    stream = (
+        _run_ray(todo, plan.address) if plan.backend == "ray" else _run_local(todo, plan.workers)
+    )
+    by_cell: dict[str, list[RunResult]] = {}
     with tqdm(
         total=len(specs),
+        initial=len(done),
         desc="trials",
         unit="trial",
         file=sys.stderr,
         disable=not progress,
         dynamic_ncols=True,
     ) as bar:
-        for trial_results in stream:
-            collected.extend(trial_results)
+        for spec, trial_results in done:
+            by_cell.setdefault(spec.out_dir, []).extend(trial_results)
+        for spec, trial_results in stream:
+            by_cell.setdefault(spec.out_dir, []).extend(trial_results)
             if on_result is not None:
                 on_result(trial_results)
             last = trial_results[-1]
             bar.set_postfix_str(f"{last.mission}/{last.method} last set {last.updates} upd")
             bar.update(1)
-    for mission in plan.missions:
-        for method in plan.methods:
-            cell = [r for r in collected if r.mission == mission and r.method == method]
-            write_results(plan.cell_dir(mission, method) / RESULTS_FILE, cell)
+    for cell_dir, cell in by_cell.items():
+        write_results(Path(cell_dir) / RESULTS_FILE, cell)
+    collected = [r for cell in by_cell.values() for r in cell]
     return sorted(collected, key=lambda r: (r.mission, r.method, r.trial, r.set_index))
 
 

@@ -57,6 +57,11 @@ def _parser(defaults: dict[str, Any]) -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="Ray cluster address (default: start local)")
     p.add_argument("--config", type=Path, help="TOML overriding mission/defaults.toml")
     p.add_argument("--report-only", action="store_true", help="rebuild the report from DIR")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep trials DIR already finished with the same settings; run the rest",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -96,6 +101,7 @@ def _plan(args: argparse.Namespace, settings: dict[str, Any]) -> CampaignPlan:
         workers=args.workers,
         backend=args.backend,
         address=args.address,
+        resume=args.resume,
         settings=settings,
     )
 
