@@ -40,6 +40,8 @@ EKF_READY_FLAGS = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EK
 _TYPE_MASK_ATTITUDE = 7  # ignore body roll/pitch/yaw rates: q + thrust only
 _TYPE_MASK_VEL_YAW = 2535  # LOCAL_NED: use vx, vy, vz and yaw only
 _STATUSTEXT_KEEP = 50
+_CLOCK_LEAP_S = 10.0  # vehicle s: a time_boot_ms further ahead than this is suspect ...
+_CLOCK_LEAP_CONFIRM = 5  # ... until this many messages in a row agree on it
 
 
 class VehicleError(Exception):
@@ -129,6 +131,8 @@ class Vehicle:
         self._acks: dict[int, Any] = {}  # command id -> latest COMMAND_ACK
         self.async_failures: list[str] = []
         self.stalls = 0
+        self.telemetry_rejected = 0  # implausible messages dropped (see _plausible)
+        self._leap: list[float] = []  # consecutive time_boot_ms leaps awaiting confirmation
         self._ack_watch: set[int] = set()
         self._handlers: dict[str, Callable[[Any], None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -155,6 +159,9 @@ class Vehicle:
                 )
             return None
         self._last_rx_wall = self._wall()
+        if not self._plausible(msg):
+            self.telemetry_rejected += 1
+            return None
         mtype = msg.get_type()
         self.last[mtype] = msg
         t = getattr(msg, "time_boot_ms", None)
@@ -168,6 +175,35 @@ class Vehicle:
         if due and self.in_control and self.setpoint is not None:
             self._send_setpoint()
         return msg
+
+    def _plausible(self, msg: Any) -> bool:
+        """False for what no healthy autopilot sends; such a message is dropped whole.
+
+        A non-finite ATTITUDE would become a NaN heading (and a NaN setpoint). A time_boot_ms
+        far ahead of the vehicle clock would freeze every vehicle-time wait (nothing after it
+        is 'later'), so a leap counts only once several messages in a row agree on it, as
+        they do after a link outage; a lone CRC-valid garbage frame never moves the clock.
+        """
+        mtype = msg.get_type()
+        if mtype == "ATTITUDE" and not all(
+            math.isfinite(a) and abs(a) <= 2 * math.pi for a in (msg.roll, msg.pitch, msg.yaw)
+        ):
+            return False
+        if mtype == "VFR_HUD" and not 0 <= msg.heading <= 360:
+            return False
+        t = getattr(msg, "time_boot_ms", None)
+        if t is None or self.time_s is None or t / 1000.0 <= self.time_s + _CLOCK_LEAP_S:
+            if t is not None:
+                self._leap.clear()
+            return True
+        t_s = t / 1000.0
+        if self._leap and abs(t_s - self._leap[-1]) > _CLOCK_LEAP_S:
+            self._leap.clear()
+        self._leap.append(t_s)
+        if len(self._leap) >= _CLOCK_LEAP_CONFIRM:
+            self._leap.clear()
+            return True
+        return False
 
     def _check_watchdog(self, now: float) -> None:
         limit = self.config.watchdog.stall_timeout_s
