@@ -76,6 +76,7 @@ class LinkCounters:
     sent: int = 0
     bad_frames: int = 0  # junk bytes, CRC errors, bad lengths
     foreign_ignored: int = 0  # well-formed packets from a sysid/compid we do not listen to
+    unknown_ignored: int = 0  # frames of message ids the dialect does not know (no CRC check)
     unsigned_rejected: int = 0  # unsigned packets refused while signing is required
     bad_signature_rejected: int = 0  # signed with another key or a replayed timestamp
     by_type: dict[str, int] = field(default_factory=dict)
@@ -229,6 +230,11 @@ class Link(ABC):
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
                 self._count_bad(msg)
+                continue
+            if isinstance(msg, mavlink.MAVLink_unknown):
+                # a message id outside the dialect: nothing can use it, and one by_type and
+                # telemetry-cache entry per garbage id would grow without bound
+                counters.unknown_ignored += 1
                 continue
             if msg.get_srcSystem() != ident.target_sysid or (
                 msg.get_srcComponent() != ident.target_compid
