@@ -134,7 +134,10 @@ class WatchedSim:
 
     def _hook(self, sim: Simulator) -> None:
         """Wrap the simulator's message handler and tick so they record what happened."""
-        handle, step, statustext = sim._handle, sim.step, sim.statustext
+        # every accepted client message passes through the protocol handler
+        owner = getattr(sim, "protocol", sim)
+        name = "handle" if hasattr(owner, "handle") else "_handle"
+        handle, step, statustext = getattr(owner, name), sim.step, sim.statustext
         gen = self.generation + 1
 
         def on_handle(link: Any, m: Any) -> None:
@@ -161,7 +164,7 @@ class WatchedSim:
             self.texts.append((sim.time_s, text))
             statustext(severity, text)
 
-        sim._handle = on_handle  # type: ignore[method-assign]
+        setattr(owner, name, on_handle)
         sim.step = on_step  # type: ignore[method-assign]
         sim.statustext = on_text  # type: ignore[method-assign]
 
@@ -408,8 +411,9 @@ class Companion:
         )  # fmt: skip
         self._lines: list[str] = []
         self._err: list[str] = []
-        self._out_thread = threading.Thread(target=self._drain, args=(self.proc.stdout, self._lines))
-        self._err_thread = threading.Thread(target=self._drain, args=(self.proc.stderr, self._err))
+        drain = self._drain
+        self._out_thread = threading.Thread(target=drain, args=(self.proc.stdout, self._lines))
+        self._err_thread = threading.Thread(target=drain, args=(self.proc.stderr, self._err))
         self._out_thread.start()
         self._err_thread.start()
 

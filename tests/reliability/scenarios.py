@@ -97,9 +97,7 @@ def companion_args(workdir: Path, config: Path, name: str, max_updates: int = MA
     ]  # fmt: skip
 
 
-def judge_end(
-    sim: WatchedSim, result: Any, workdir: Path, *, settle_s: float = 4.0
-) -> list[str]:
+def judge_end(sim: WatchedSim, result: Any, workdir: Path, *, settle_s: float = 4.0) -> list[str]:
     """What is wrong with how a run ended, from the process, its files and the simulator."""
     problems = []
     if result.killed:
@@ -148,15 +146,18 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
             proxy.on_client_msg = _cutter(spec["cut"], sim, cut_at)
         url = proxy.url if proxy is not None else sim.url
         comp = Companion(url, workdir, *companion_args(workdir, cfg, "run"))
-        if spec.get("restart"):
-            if comp.wait_for(lambda: comp.update_lines() >= 2, RUN_WALL_LIMIT_S):
-                sim.restart()
+        if spec.get("restart") and comp.wait_for(lambda: comp.update_lines() >= 2, 60.0):
+            sim.restart()
         result = comp.finish(RUN_WALL_LIMIT_S)
         problems = judge_end(sim, result, workdir)
         if spec.get("restart"):
             # the rebooted vehicle (MANUAL, disarmed) must not be taken over by the companion
-            took = [s for s in sim.seen() if s.detail.get("generation") == 2 and (
-                s.detail.get("command") == DO_SET_MODE and s.detail.get("param2") == GUIDED)]
+            took = [
+                s
+                for s in sim.seen()
+                if s.detail.get("generation") == 2
+                and (s.detail.get("command") == DO_SET_MODE and s.detail.get("param2") == GUIDED)
+            ]
             if took:
                 problems.append("took GUIDED on the restarted vehicle")
             if sim.generation < 2:
@@ -526,8 +527,10 @@ def watchdog_stall(kind: str, workdir: Path, seed: int = 2) -> StallRun:
         link = link_opener(cfg, sim.url)()
         policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(seed))
         with patch:
-            summary = run_mission(link, cfg, policy, workdir / "run",
-                                  qtables_path=workdir / "qtables.npz", on_update=on_update)  # fmt: skip
+            summary = run_mission(
+                link, cfg, policy, workdir / "run", qtables_path=workdir / "qtables.npz",
+                on_update=on_update,
+            )  # fmt: skip
         sim.wait_sim_time(GUIDED_STOP_S + 2.0)
     finally:
         if link is not None:
