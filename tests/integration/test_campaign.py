@@ -106,3 +106,19 @@ def test_ray_backend_equals_local(tmp_path: Path) -> None:
     finally:
         ray.shutdown()
     assert _comparable(local) == _comparable(remote)
+
+
+def test_resume_reuses_only_identical_finished_trials(tmp_path: Path) -> None:
+    common = dict(missions=("indoor",), methods=("humaq",), sets=2, trials=2, seed=3,
+                  out_dir=tmp_path)  # fmt: skip
+    first = run_campaign(CampaignPlan(settings=_settings(3), **common), progress=False)
+    trial_file = tmp_path / "indoor" / "humaq" / "trial-001" / "trial.json"
+    assert trial_file.is_file()
+    stamp = trial_file.stat().st_mtime_ns
+    again = run_campaign(CampaignPlan(settings=_settings(3), resume=True, **common), progress=False)
+    assert again == first and trial_file.stat().st_mtime_ns == stamp  # reused, not rerun
+    changed = run_campaign(
+        CampaignPlan(settings=_settings(4), resume=True, **common), progress=False
+    )
+    assert trial_file.stat().st_mtime_ns != stamp  # a different setting runs the trial again
+    assert {r.updates for r in changed} == {4}
