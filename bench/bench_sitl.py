@@ -5,8 +5,8 @@
    reads every byte — once reading raw bytes only, once also decoding them with pymavlink (what
    a companion in the same process pays).
 2. Served over TCP (`python -m sitl` subprocess) with the same scripted client over a real
-   socket: the highest speedup at which the simulator's clock keeps up with wall × speedup and
-   the client receives the streams at the requested rate.
+   socket: the highest speedup at which the simulator's clock never lags wall × speedup by more
+   than MAX_LAG_S and the client still receives DISTANCE_SENSOR at its requested rate.
 
 Usage: python bench/bench_sitl.py [--sim-seconds 120] [--speedups 25,50,100,200]
 """
@@ -16,12 +16,13 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import signal
+import socket
 import subprocess
 import sys
 import time
 import timeit
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.virtual import VirtualSitl
@@ -40,6 +41,7 @@ STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
 }
 SETPOINT_HZ = 4.0
+MAX_LAG_S = 0.5  # "keeps up": the simulation clock never more than this behind wall x speedup
 HEAD_STEP_S = 0.25  # one head sector every 0.25 s: a sweep every 2 s
 
 
@@ -141,66 +143,55 @@ def reference_costs() -> tuple[float, float]:
 
 
 LISTEN = re.compile(r"humaq-sitl listening tcp:\S+:(\d+)")
+STOPPED = re.compile(r"stopped at sim t=([\d.]+) s; .* worst lag ([\d.]+) s")
 
 
 def bench_tcp(speedup: float, sim_seconds: float) -> tuple[float, float, float]:
-    """(achieved sim s / wall s, DISTANCE_SENSOR rate seen in sim Hz, final clock lag s)."""
+    """Serve for `sim_seconds / speedup` wall seconds with the scripted client on a raw
+    socket; returns (sim s per wall s of the server, DISTANCE_SENSOR Hz the client got on the
+    vehicle clock, the server's worst clock lag in sim s)."""
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl",
-            "--listen",
-            "tcp:127.0.0.1:0",
-            "--speedup",
-            str(speedup),
-            "--ekf-warmup",
-            "0",
-        ],
+        [sys.executable, "-m", "sitl", "--listen", "tcp:127.0.0.1:0",
+         "--speedup", str(speedup), "--ekf-warmup", "0"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-    )
+    )  # fmt: skip
     try:
         port = int(LISTEN.match(proc.stdout.readline()).group(1))  # type: ignore[union-attr]
-        conn = mavutil.mavlink_connection(
-            f"tcp:127.0.0.1:{port}", source_system=1, source_component=191
-        )
+        t0 = time.perf_counter()
+        sock = socket.create_connection(("127.0.0.1", port))
         client = ScriptedClient(decode=True)
-        for pkt in client.setup():
-            conn.write(pkt)
+        sock.sendall(b"".join(client.setup()))
         first_ms = last_ms = None
         n_dist = 0
-        t0 = time.perf_counter()
-        while True:
-            msg = conn.recv_match(blocking=True, timeout=0.01)
-            if msg is None:
-                continue
-            mtype = msg.get_type()
-            if mtype == "SYSTEM_TIME" or mtype == "DISTANCE_SENSOR":
-                t_ms = msg.time_boot_ms
-                if first_ms is None:
-                    first_ms = t_ms
-                last_ms = t_ms
-                now = t_ms / 1000.0
-                for pkt in client.due(now):
-                    conn.write(pkt)
-                if mtype == "DISTANCE_SENSOR":
-                    n_dist += 1
-                if (last_ms - first_ms) / 1000.0 >= sim_seconds:
-                    break
-        wall = time.perf_counter() - t0
-        conn.close()
-        sim_span = (last_ms - first_ms) / 1000.0
-        lag = sim_span - wall * speedup
-        return sim_span / wall, n_dist / sim_span, lag
+        while time.perf_counter() - t0 < sim_seconds / speedup:
+            data = sock.recv(65536)
+            if not data:
+                break
+            for msg in client.mav.parse_buffer(data) or []:
+                if msg.get_type() != "DISTANCE_SENSOR":
+                    continue
+                n_dist += 1
+                first_ms = msg.time_boot_ms if first_ms is None else first_ms
+                last_ms = msg.time_boot_ms
+                out = client.due(last_ms / 1000.0)
+                if out:
+                    sock.sendall(b"".join(out))
+        sock.close()
     finally:
-        proc.send_signal(2)
+        proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(timeout=10)
+            _, err = proc.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
-            proc.wait()
+            _, err = proc.communicate()
+    wall = time.perf_counter() - t0
+    stopped = STOPPED.search(err)
+    if stopped is None or first_ms is None or last_ms == first_ms:
+        raise RuntimeError(f"simulator run failed at {speedup}x:\n{err}")
+    sim_t, lag = float(stopped.group(1)), float(stopped.group(2))
+    return sim_t / wall, n_dist / ((last_ms - first_ms) / 1000.0), lag
 
 
 def main() -> int:
@@ -228,19 +219,16 @@ def main() -> int:
     best = None
     for speedup in (float(s) for s in args.speedups.split(",")):
         achieved, dist_hz, lag = bench_tcp(speedup, args.tcp_sim_seconds)
-        ok = (
-            achieved >= 0.95 * speedup
-            and dist_hz >= 0.95 * STREAMS_HZ[mav.MAVLINK_MSG_ID_DISTANCE_SENSOR]
-        )
+        want_hz = STREAMS_HZ[mav.MAVLINK_MSG_ID_DISTANCE_SENSOR]
+        ok = lag < MAX_LAG_S and dist_hz >= 0.95 * want_hz
         print(
-            f"tcp speedup {speedup:6.0f}x: achieved {achieved:7.1f} sim s / wall s, "
-            f"DISTANCE_SENSOR {dist_hz:5.1f} Hz (sim), clock lag {lag:+.2f} s, "
+            f"tcp speedup {speedup:6.0f}x: server {achieved:7.1f} sim s / wall s, worst clock lag "
+            f"{lag:5.2f} s, client got DISTANCE_SENSOR at {dist_hz:5.1f} Hz (vehicle clock): "
             f"{'kept up' if ok else 'FELL BEHIND'}"
         )
-        if ok:
-            best = speedup
-        else:
+        if not ok:
             break
+        best = speedup
     print(f"tcp: highest speedup sustained: {best if best is not None else 'none'}x")
     return 0
 
