@@ -254,7 +254,7 @@ class Simulator:
             if link.param_queue:
                 for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
                     self.protocol.send_param(link, link.param_queue.popleft())
-            if link.holds_outgoing:
+            if self._delays_possible and link.holds_outgoing:
                 link.flush_delayed(now)
 
     def run_for(self, seconds: float) -> None:
