@@ -47,6 +47,8 @@ class LinkConfig:
     connect_timeout_s: float
     link_loss_timeout_s: float
     poll_s: float
+    clock_leap_s: float
+    clock_leap_confirm: int
     signing: SigningConfig
     reconnect: ReconnectConfig
 

@@ -40,8 +40,6 @@ EKF_READY_FLAGS = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EK
 _TYPE_MASK_ATTITUDE = 7  # ignore body roll/pitch/yaw rates: q + thrust only
 _TYPE_MASK_VEL_YAW = 2535  # LOCAL_NED: use vx, vy, vz and yaw only
 _STATUSTEXT_KEEP = 50
-_CLOCK_LEAP_S = 10.0  # vehicle s: a time_boot_ms further ahead than this is suspect ...
-_CLOCK_LEAP_CONFIRM = 5  # ... until this many messages in a row agree on it
 
 
 class VehicleError(Exception):
@@ -192,15 +190,16 @@ class Vehicle:
         if mtype == "VFR_HUD" and not 0 <= msg.heading <= 360:
             return False
         t = getattr(msg, "time_boot_ms", None)
-        if t is None or self.time_s is None or t / 1000.0 <= self.time_s + _CLOCK_LEAP_S:
+        leap_s = self.config.link.clock_leap_s
+        if t is None or self.time_s is None or t / 1000.0 <= self.time_s + leap_s:
             if t is not None:
                 self._leap.clear()
             return True
         t_s = t / 1000.0
-        if self._leap and abs(t_s - self._leap[-1]) > _CLOCK_LEAP_S:
+        if self._leap and abs(t_s - self._leap[-1]) > leap_s:
             self._leap.clear()
         self._leap.append(t_s)
-        if len(self._leap) >= _CLOCK_LEAP_CONFIRM:
+        if len(self._leap) >= self.config.link.clock_leap_confirm:
             self._leap.clear()
             return True
         return False
