@@ -58,6 +58,7 @@ _ATT_THROTTLE_IGNORE = 1 << 6
 
 
 def wrap_pi(a: float) -> float:
+    """An angle in radians wrapped to [-pi, pi)."""
     return (a + math.pi) % math.tau - math.pi
 
 
@@ -115,6 +116,7 @@ class Autopilot:
 
     @property
     def mode_name(self) -> str:
+        """The Rover mode's name (MANUAL, HOLD, GUIDED, ...)."""
         return MODES.get(self.mode, str(self.mode))
 
     @property
@@ -124,6 +126,7 @@ class Autopilot:
         return self._max_rate
 
     def base_mode(self) -> int:
+        """HEARTBEAT base_mode as GCS_MAVLINK_Rover::base_mode builds it."""
         bm = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.mode in _MANUAL_INPUT_MODES:
             bm |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
@@ -171,6 +174,7 @@ class Autopilot:
         return None
 
     def arm(self, force: bool) -> bool:
+        """AP_Arming_Rover::arm: already armed is success; a failed check says why (PreArm)."""
         if self.armed:
             return True
         failure = None if force else self._prearm_failure()
@@ -182,6 +186,7 @@ class Autopilot:
         return True
 
     def disarm(self) -> bool:
+        """Always possible; drops any GUIDED target."""
         if self.armed:
             self.armed = False
             self.target = None
@@ -257,6 +262,7 @@ class Autopilot:
     # --- setpoints ---------------------------------------------------------------------------
 
     def set_attitude_target(self, m: mav.MAVLink_set_attitude_target_message) -> None:
+        """GCS_MAVLINK_Rover::handle_set_attitude_target: GUIDED only, thrust x WP_SPEED."""
         if self.mode != GUIDED or m.type_mask & _ATT_THROTTLE_IGNORE:
             return
         speed = self.sim.params.get("WP_SPEED") * max(-1.0, min(1.0, m.thrust))
@@ -271,6 +277,7 @@ class Autopilot:
     def set_position_target_local_ned(
         self, m: mav.MAVLink_set_position_target_local_ned_message
     ) -> None:
+        """handle_set_position_target_local_ned: GUIDED and an EKF origin; the mask's cases."""
         sim = self.sim
         if self.mode != GUIDED or not sim.ekf_ready:
             return

@@ -22,6 +22,8 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class SimSection:
+    """[sim]: clock, EKF warm-up, home, links"""
+
     tick_s: float
     ekf_warmup_s: float
     home_lat_deg: float
@@ -34,12 +36,16 @@ class SimSection:
 
 @dataclass(frozen=True)
 class IdentitySection:
+    """[identity]: the autopilot's MAVLink ids"""
+
     sysid: int
     compid: int
 
 
 @dataclass(frozen=True)
 class RoverSection:
+    """[rover]: drive train and its controller"""
+
     frame: str
     body_radius_m: float
     contact_release_m: float
@@ -53,6 +59,8 @@ class RoverSection:
 
 @dataclass(frozen=True)
 class HeadSection:
+    """[head]: the servo-driven sensor head"""
+
     servo_output: int
     pwm_at_zero_deg_us: float
     us_per_deg: float
@@ -63,6 +71,8 @@ class HeadSection:
 
 @dataclass(frozen=True)
 class LightSensorSection:
+    """[light_sensor]: the 10-bit light sensor and its Lua script"""
+
     name: str
     rate_hz: float
     max_counts: int
@@ -72,6 +82,8 @@ class LightSensorSection:
 
 @dataclass(frozen=True)
 class RangefinderSection:
+    """[rangefinder]: the ultrasonic RNGFND1"""
+
     instance: int
     sensor_type: int
     orientation: int
@@ -85,6 +97,8 @@ class RangefinderSection:
 
 @dataclass(frozen=True)
 class BatterySection:
+    """[battery]: the LiPo pack"""
+
     cells: int
     ocv_curve: list
     capacity_mah: float
@@ -98,6 +112,8 @@ class BatterySection:
 
 @dataclass(frozen=True)
 class ServosSection:
+    """[servos]: SERVOn outputs and their default limits"""
+
     outputs: int
     default_min_us: int
     default_max_us: int
@@ -106,11 +122,15 @@ class ServosSection:
 
 @dataclass(frozen=True)
 class ArmingSection:
+    """[arming]: injected pre-arm failure"""
+
     prearm_failure: str
 
 
 @dataclass(frozen=True)
 class SigningSection:
+    """[signing]: MAVLink2 signing"""
+
     require: bool
     key_hex: str
     link0_accepts_unsigned: bool
@@ -118,6 +138,8 @@ class SigningSection:
 
 @dataclass(frozen=True)
 class FaultsSection:
+    """[faults]: link fault injection"""
+
     drop_out: float
     drop_in: float
     corrupt_out: float
@@ -130,6 +152,8 @@ class FaultsSection:
 
 @dataclass(frozen=True)
 class SimConfig:
+    """The whole simulator configuration; [params] are autopilot parameters."""
+
     sim: SimSection
     identity: IdentitySection
     rover: RoverSection

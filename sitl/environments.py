@@ -19,6 +19,8 @@ class EnvironmentError_(ValueError):
 
 @dataclass(frozen=True)
 class Terrain:
+    """What one of the paper's environments does to the rover and its sensors."""
+
     name: str
     description: str
     traction: float  # fraction of commanded speed achieved (speed loss), 0 < t <= 1

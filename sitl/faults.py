@@ -48,10 +48,12 @@ class FaultInjector:
         )
 
     def in_outage(self, now: float) -> bool:
+        """Inside the configured outage window."""
         c = self.cfg
         return c.outage_s > 0.0 and c.outage_start_s <= now < c.outage_start_s + c.outage_s
 
     def should_disconnect(self, now: float, opened_at: float) -> bool:
+        """Time for the injected disconnect of a link opened at `opened_at`."""
         c = self.cfg
         return c.disconnect_after_s > 0.0 and now - opened_at >= c.disconnect_after_s
 

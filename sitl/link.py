@@ -142,6 +142,7 @@ class Link:
         self.next_stream_due = min(self.next_stream_due, entry[1])
 
     def set_group_rate(self, group: int, rate_hz: float, now: float) -> None:
+        """REQUEST_DATA_STREAM: one rate for a whole ArduPilot stream group (or all)."""
         groups: Iterable[tuple[int, ...]] = (
             STREAM_GROUPS.values()
             if group == mav.MAV_DATA_STREAM_ALL
@@ -289,6 +290,7 @@ class Link:
         return self.mav.signing.reject_count
 
     def close(self) -> None:
+        """Stop the link: nothing more in or out."""
         self.closed = True
         self._out.clear()
         self._out_delayed.clear()

@@ -25,6 +25,8 @@ class MissionError(ValueError):
 
 @dataclass(frozen=True)
 class StartPose:
+    """Where and facing which way the rover boots."""
+
     x: float
     y: float
     heading_deg: float
@@ -32,18 +34,24 @@ class StartPose:
 
 @dataclass(frozen=True)
 class Goal:
+    """When the run counts as done: for the companion and for ground truth."""
+
     light_threshold: float  # companion: brightest reading at which it considers the goal reached
     radius_m: float  # campaigns: reached when the rover is this close to the nearest lamp
 
 
 @dataclass(frozen=True)
 class Limits:
+    """Campaign limits of one run."""
+
     max_updates: int
     max_time_s: float
 
 
 @dataclass(frozen=True)
 class Mission:
+    """One validated mission file."""
+
     name: str
     description: str
     source: str  # file the mission came from

@@ -106,6 +106,7 @@ class Protocol:
             link.mav.signing.timestamp = max(link.mav.signing.timestamp, m.initial_timestamp)
 
     def send_param(self, link: Link, key: str | int) -> None:
+        """One PARAM_VALUE by name or index; silence for a parameter that does not exist."""
         entry = self.sim.params.entry(key)
         if entry is None:
             return  # ArduPilot stays silent about names it does not have
@@ -146,6 +147,7 @@ class Protocol:
         return round((unix - SIGNING_EPOCH_UNIX_S) * 100_000)  # 10 µs units
 
     def sign(self, link: Link, key: bytes) -> None:
+        """Turn signing on for `link` (ArduPilot signs and checks on every channel)."""
         trust = self.sim.cfg.signing.link0_accepts_unsigned and link.index == 0
         link.enable_signing(key, self._signing_timestamp(), UNSIGNED_ACCEPT_LIST, trust)
 

@@ -127,6 +127,7 @@ class Simulator:
         return link
 
     def close_link(self, link: Link) -> None:
+        """Forget a link (its signing rejections stay counted)."""
         link.close()
         if link in self.links:
             self._closed_rejected += link.signing_rejected
@@ -263,6 +264,7 @@ class Simulator:
             self.step()
 
     def truth(self) -> Truth:
+        """Ground truth now: pose, distance to the lamp, goal, contacts, battery, mode."""
         body = self.body
         _, d = self.world.nearest_lamp(body.x, body.y)
         ap = self.autopilot

@@ -72,11 +72,13 @@ class Geo:
         self._lon_scale = max(math.cos(math.radians(lat_deg)), 0.01)
 
     def to_global(self, x: float, y: float) -> tuple[int, int]:
+        """Local NED metres -> (lat, lon) in 1e-7 degrees."""
         dlat = x / LOCATION_SCALING_FACTOR
         dlon = y / (LOCATION_SCALING_FACTOR * self._lon_scale)
         return self.lat_e7 + round(dlat), self.lon_e7 + round(dlon)
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """(lat, lon) in degrees -> local NED metres."""
         x = (lat_deg * 1e7 - self.lat_e7) * LOCATION_SCALING_FACTOR
         y = (lon_deg * 1e7 - self.lon_e7) * LOCATION_SCALING_FACTOR * self._lon_scale
         return x, y
@@ -238,6 +240,7 @@ class Telemetry:
         return self._range
 
     def distance_sensor(self) -> mav.MAVLink_message:
+        """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range."""
         sim = self.sim
         rf = sim.cfg.rangefinder
         lo, hi, orient = self._range_limits_cm()
@@ -266,6 +269,7 @@ class Telemetry:
         return mav.MAVLink_rangefinder_message(current / 100.0, 0.0)
 
     def servo_output_raw(self) -> mav.MAVLink_message:
+        """SERVO_OUTPUT_RAW: commanded PWM, not positions; 0 on outputs never used."""
         sim = self.sim
         pwm = self.motor_pwm()
         return mav.MAVLink_servo_output_raw_message(

@@ -102,6 +102,7 @@ class Head:
         return self.angle_deg != self.target_deg
 
     def step(self, dt: float) -> None:
+        """Move toward the commanded angle at the slew rate."""
         err = self.target_deg - self.angle_deg
         if err == 0.0:
             return
@@ -140,6 +141,7 @@ class Battery:
         return max(0, min(100, round(self.charge * 100.0)))
 
     def step(self, dt: float, speed: float, turn_rate: float, servo_moving: bool) -> None:
+        """Draw this tick's current: drain the charge, sag the voltage."""
         cfg = self.cfg
         current = (
             cfg.idle_current_a

@@ -93,6 +93,7 @@ class VirtualSitl:
         self.sim.step()
 
     def run_for(self, seconds: float) -> None:
+        """Advance `seconds` of simulated time with no client waiting."""
         self.sim.run_for(seconds)
 
     @property
@@ -102,9 +103,11 @@ class VirtualSitl:
 
     @property
     def tick_s(self) -> float:
+        """The physics tick: what one wait() advances."""
         return self.sim.dt
 
     def truth(self) -> Truth:
+        """Ground truth for campaigns (see sitl.simulator.Truth)."""
         return self.sim.truth()
 
     def set_faults(self, **changes: float) -> None:
