@@ -69,6 +69,11 @@ class RunSummary:
         d = asdict(self)
         d.pop("sweep_s")
         d.pop("decision_latency_s")
+        # (sysid, compid) keys are not JSON: a heartbeat from another system on the link
+        # made the --json summary line raise TypeError after the run
+        beats = d.get("link", {}).get("foreign_heartbeats")
+        if beats:
+            d["link"]["foreign_heartbeats"] = {f"{s}/{c}": t for (s, c), t in beats.items()}
         return d
 
 
