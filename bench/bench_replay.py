@@ -6,7 +6,8 @@ and the companion's own setpoints, servo commands and heartbeat — then reads i
 
   1. with `mavutil.mavlink_connection(tlog)` / `recv_msg()` (the baseline),
   2. with `mission.tlog_reader.TlogReader` decoding every message,
-  3. with `TlogReader` decoding only the ids the telemetry report consumes.
+  3. with `TlogReader` decoding only the position messages (the others CRC-checked, not
+     decoded: what a trajectory plot needs).
 
 Then it records a real companion run against the in-process simulator (default 650 updates,
 over 200 000 messages) and times, on that run's tlog, the same baseline against a full
@@ -51,6 +52,9 @@ RATES_HZ = {
 TICK_S = 0.05  # generation step: the fastest rate above
 RUN_MISSION = "grassland"
 RUN_SEED = 1
+POSITION_IDS = frozenset(
+    {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
+)
 UNREACHABLE_LIGHT = 5000.0  # above the 10-bit sensor's range: the run never ends at the goal
 
 
@@ -216,8 +220,6 @@ def main() -> int:
     args = parser.parse_args()
     os.environ.setdefault("MAVLINK20", "1")  # pymavlink's loop then parses MAVLink2 from the start
 
-    from mission.replay import TELEMETRY_MSG_IDS
-
     print(f"cpus: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.tlog"
@@ -228,7 +230,7 @@ def main() -> int:
             {
                 "pymavlink mavlink_connection/recv_msg": lambda: time_pymavlink(path),
                 "TlogReader, decode all": lambda: time_reader(path, None),
-                "TlogReader, telemetry ids only": lambda: time_reader(path, TELEMETRY_MSG_IDS),
+                "TlogReader, positions only (lazy)": lambda: time_reader(path, POSITION_IDS),
             },
             args.repeat,
         )

@@ -20,6 +20,7 @@ head sweeps seen in it (`mission.replay_telemetry`).
 from __future__ import annotations
 
 import bisect
+import itertools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -271,10 +272,9 @@ class _LogTap:
 
     @property
     def incoming(self) -> Iterator[Any]:
-        if self._first is not None:
-            yield self._first
-            self._first = None
-        yield from self._gen
+        """The autopilot's messages, from the one peeked at on."""
+        first, self._first = self._first, None
+        return itertools.chain([first] if first is not None else [], self._gen)
 
     def drain(self) -> None:
         for _ in self._gen:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,8 +58,6 @@ class Telemetry:
     incoming: int = 0
     outgoing: int = 0
     other_sources: int = 0
-    counts_in: Counter[str] = field(default_factory=Counter)
-    counts_out: Counter[str] = field(default_factory=Counter)
     positions: list[tuple[float, float, float]] = field(default_factory=list)  # t, x N, y E
     positions_source: str = ""  # LOCAL_POSITION_NED (world frame) or GLOBAL_POSITION_INT
     headings: list[tuple[float, float]] = field(default_factory=list)
@@ -165,7 +163,6 @@ class TelemetryBuilder:
         tel = self.tel
         if rec.source == self.companion:
             tel.outgoing += 1
-            tel.counts_out[mtype] += 1
             if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
                 if int(msg.param1) == self.head.servo:
                     tel.servo_commands.append((self._t, int(msg.param2)))
@@ -177,7 +174,6 @@ class TelemetryBuilder:
             tel.other_sources += 1
             return
         tel.incoming += 1
-        tel.counts_in[mtype] += 1
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is not None:
             self._t = boot_ms / _MS_PER_S
@@ -256,7 +252,7 @@ def extract(
     return builder.finish()
 
 
-def summary_lines(tel: Telemetry, top: Sequence[str] = ()) -> list[str]:
+def summary_lines(tel: Telemetry) -> list[str]:
     """A few readable lines about the telemetry (for the replay report)."""
     lines = [
         f"messages: {tel.incoming} from the autopilot, {tel.outgoing} from the companion, "
@@ -279,6 +275,4 @@ def summary_lines(tel: Telemetry, top: Sequence[str] = ()) -> list[str]:
         f"head: {len(tel.servo_commands)} servo commands, {len(tel.sweeps)} full sweeps; "
         f"{len(tel.setpoints)} setpoints"
     )
-    for name in top:
-        lines.append(f"{name}: {tel.counts_in.get(name, 0)} in, {tel.counts_out.get(name, 0)} out")
     return lines

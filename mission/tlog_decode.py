@@ -16,12 +16,16 @@ bookkeeping and `MAVLink_unknown` stay pymavlink's business).
 from __future__ import annotations
 
 import operator
+import struct
 from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
+# header layouts, as pymavlink's own mav10_unpacker / mav20_unpacker (ints, not a magic char)
+_V1_HEADER = struct.Struct("<BBBBBB")
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
 _HEADER_V1, _HEADER_V2 = mavlink.HEADER_LEN_V1, mavlink.HEADER_LEN_V2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 # pymavlink's own handle on fastcrc's CRC-16/MCRF4XX (None without fastcrc: x25crc then)
@@ -113,20 +117,17 @@ class FastDecoder:
     def decode(self, frame: bytes) -> mavlink.MAVLink_message:
         """The message in `frame`; MAVError on a CRC or payload error (as pymavlink raises)."""
         if frame[0] == _V2:
-            flags = frame[2]
-            msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
-            plan = None if flags & _SIGNED else self._plan(msg_id)
-            if plan is None:
-                return self._mav.decode(bytearray(frame))
-            header_len, compat, seq, src, comp = _HEADER_V2, frame[3], frame[4], frame[5], frame[6]
+            _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
+            msg_id = low | high << 16
+            header_len = _HEADER_V2
+            signed = flags & _SIGNED
         else:
-            msg_id = frame[5]
-            plan = self._plan(msg_id)
-            if plan is None:
-                return self._mav.decode(bytearray(frame))
-            flags = compat = 0
-            header_len, seq, src, comp = _HEADER_V1, frame[2], frame[3], frame[4]
-        mlen = frame[1]
+            _magic, mlen, seq, src, comp, msg_id = _V1_HEADER.unpack_from(frame)
+            flags = compat = signed = 0
+            header_len = _HEADER_V1
+        plan = self._plans.get(msg_id) or self._plan(msg_id)
+        if plan is None or signed:
+            return self._mav.decode(bytearray(frame))
         if mlen != len(frame) - header_len - 2:
             raise mavlink.MAVError(f"invalid MAVLink message length {mlen} for msgId={msg_id}")
         crc = frame[-2] | frame[-1] << 8
@@ -138,37 +139,33 @@ class FastDecoder:
             # MAVLink2 drops trailing zero bytes; extensions unknown to this dialect are cut
             payload = (payload + bytes(plan.size))[: plan.size]
         if plan.direct is not None:
-            msg = object.__new__(plan.cls)
-            state = msg.__dict__
-            state.update(plan.base)
-            state.update(zip(plan.direct, plan.unpack(payload), strict=True))
-            return self._finish(msg, state, frame, crc, msg_id, flags, compat, mlen, seq, src, comp)
-        args = plan.fields(plan.unpack(payload))
-        for i in plan.strings:
-            args[i] = args[i].rstrip(b"\x00")
-        if plan.base is None:
-            try:
-                msg = plan.cls(*args)
-            except Exception as exc:  # as pymavlink's decode() reports a constructor failure
-                raise mavlink.MAVError(
-                    f"Unable to instantiate {plan.cls.__name__}: {exc}"
-                ) from None
-            state = msg.__dict__
-        else:
             # the instance pymavlink's constructor would build, without running it per message
             msg = object.__new__(plan.cls)
             state = msg.__dict__
             state.update(plan.base)
-            state.update(zip(plan.names, args, strict=True))
-        return self._finish(msg, state, frame, crc, msg_id, flags, compat, mlen, seq, src, comp)
-
-    @staticmethod
-    def _finish(msg: Any, state: dict[str, Any], frame: bytes, crc: int, *header: int) -> Any:
-        """What decode() sets after construction: buffers, CRC, header."""
+            state.update(zip(plan.direct, plan.unpack(payload), strict=True))
+        else:
+            args = plan.fields(plan.unpack(payload))
+            for i in plan.strings:
+                args[i] = args[i].rstrip(b"\x00")
+            if plan.base is None:
+                try:
+                    msg = plan.cls(*args)
+                except Exception as exc:  # as pymavlink's decode() reports constructor failures
+                    raise mavlink.MAVError(
+                        f"Unable to instantiate {plan.cls.__name__}: {exc}"
+                    ) from None
+                state = msg.__dict__
+            else:
+                msg = object.__new__(plan.cls)
+                state = msg.__dict__
+                state.update(plan.base)
+                state.update(zip(plan.names, args, strict=True))
+        # what decode() sets after construction: buffers, CRC, header
         buf = bytearray(frame)
         state["_signed"] = False
         state["_msgbuf"] = buf
         state["_payload"] = buf[_PAYLOAD_FROM:-2]
         state["_crc"] = crc
-        state["_header"] = mavlink.MAVLink_header(*header)
+        state["_header"] = mavlink.MAVLink_header(msg_id, flags, compat, mlen, seq, src, comp)
         return msg
