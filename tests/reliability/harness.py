@@ -144,9 +144,9 @@ class WatchedSim:
             detail: dict[str, float] = {"generation": gen}
             mid = m.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-                detail["thrust"] = m.thrust
+                detail.update(thrust=m.thrust, time_boot_ms=m.time_boot_ms)
             elif mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-                detail["thrust"] = m.vx
+                detail.update(thrust=m.vx, time_boot_ms=m.time_boot_ms)
             elif mid in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
                 detail.update(command=m.command, param1=m.param1, param2=m.param2)
             self._seen.append(
@@ -248,7 +248,8 @@ class Proxy:
     Frames from the simulator are re-framed (parsed and forwarded whole) so packets from
     other systems can be put between them (`inject`). `on_client_msg(proxy, msg)` sees every
     message the companion sends and may call `cut()`, which drops both connections like a
-    radio link going down; later connections are served again unless `refuse` is set.
+    radio link going down. While `hold` is set, new connections wait unanswered in the
+    listen backlog (a silent radio); they are served once it is cleared.
     """
 
     def __init__(self, upstream_port: int) -> None:
@@ -261,6 +262,7 @@ class Proxy:
         self.connections = 0
         self.cuts = 0
         self.injected = 0
+        self.hold = False
         self._pair: tuple[socket.socket, socket.socket] | None = None
         self._inject: list[bytes] = []
         self._cut = False
@@ -302,6 +304,9 @@ class Proxy:
                 self._cut = False
                 for key, _ in sel.select(timeout=0.02):
                     if key.data == "listen":
+                        if self.hold:
+                            time.sleep(0.01)
+                            continue
                         try:
                             client, _ = self.listener.accept()
                         except OSError:
