@@ -287,7 +287,7 @@ def _head(config: CompanionConfig | None) -> replay_telemetry.HeadSettings:
         servo=cfg.head.servo,
         pwm_us=tuple(cfg.head.pwm_us),
         light_name=cfg.sensors.light.name,
-        range_sensor_id=cfg.sensors.range.sensor_id,
+        rangefinder=cfg.sensors.range,
     )
 
 

@@ -81,7 +81,15 @@ def report_lines(result: ReplayResult, *, per_update: bool, max_mismatches: int)
         lines.append(f"  damaged log: {result.skipped_bytes} bytes skipped")
         lines += [f"    at offset {d.offset}: {d.length} bytes ({d.reason})" for d in result.damage]
     if per_update:
-        lines += [f"  {describe_update(s.record)}" for s in result.steps]
+        for step in result.steps:
+            sw = step.obs.sweep
+            lines.append(
+                f"  sweep t={sw.time_s:.2f}s heading {sw.heading_deg:.0f} deg: light "
+                + " ".join(f"{v:.0f}" for v in sw.light)
+                + " | range cm "
+                + " ".join(f"{v:.0f}" for v in sw.range_cm)
+            )
+            lines.append(f"  {describe_update(step.record)}")
     if result.summary is not None:
         s = result.summary
         lines.append(

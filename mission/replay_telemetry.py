@@ -17,6 +17,8 @@ from typing import Any
 from pymavlink import mavextra, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.config import RangeConfig
+from companion.sensors import Rangefinder
 from mission.tlog_reader import TlogRecord
 
 _MS_PER_S = 1000.0
@@ -33,7 +35,7 @@ class HeadSettings:
     servo: int  # the head's servo output number (DO_SET_SERVO param1)
     pwm_us: tuple[int, ...]  # PWM per sector 0..7
     light_name: str  # NAMED_VALUE_FLOAT name of the light sensor
-    range_sensor_id: int  # DISTANCE_SENSOR id of the head's rangefinder
+    rangefinder: RangeConfig  # the head's rangefinder (id, max range) as the companion has it
 
     def sector_of(self, pwm: float) -> int:
         """The sector whose calibrated PWM is nearest to `pwm`."""
@@ -145,6 +147,8 @@ class TelemetryBuilder:
         self._origin: tuple[float, float] | None = None
         self._have_local = False
         self._last_mode: tuple[str, bool] | None = None
+        # the companion's own reading of DISTANCE_SENSOR: "nothing seen" becomes max range
+        self._range = Rangefinder(head.rangefinder)
         self._incoming = {
             "LOCAL_POSITION_NED": self._local_position,
             "GLOBAL_POSITION_INT": self._global_position,
@@ -227,9 +231,12 @@ class TelemetryBuilder:
             self._sweeps.light(self._t, float(msg.value))
 
     def _distance(self, msg: Any) -> None:
-        if msg.id == self.head.range_sensor_id:
-            self.tel.range_cm.append((self._t, float(msg.current_distance)))
-            self._sweeps.range(self._t, float(msg.current_distance))
+        before = self._range.latest
+        self._range.on_distance_sensor(msg)
+        sample = self._range.latest
+        if sample is not None and sample is not before:
+            self.tel.range_cm.append((self._t, sample.value))
+            self._sweeps.range(self._t, sample.value)
 
     def _ack(self, msg: Any) -> None:
         self.tel.acks[(msg.command, msg.result)] += 1
