@@ -287,18 +287,26 @@ def load_config(
         _merge(table, user, f"{p}: ")
     if overrides:
         _merge(table, overrides, "override ")
-    sections = {}
-    hints = get_type_hints(SimConfig)
-    for f in dataclasses.fields(SimConfig):
-        if f.name == "params":
-            continue
-        sections[f.name] = _build_section(hints[f.name], table.get(f.name), f.name)
-    params = table.get("params", {})
-    for name, value in params.items():
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"params.{name}: expected a number, got {value!r}")
-    cfg = SimConfig(params=dict(params), **sections)
-    _validate(cfg)
+    try:
+        sections = {}
+        hints = get_type_hints(SimConfig)
+        for f in dataclasses.fields(SimConfig):
+            if f.name == "params":
+                continue
+            sections[f.name] = _build_section(hints[f.name], table.get(f.name), f.name)
+        params = table.get("params", {})
+        for name, value in params.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"params.{name}: expected a number, got {value!r}")
+        cfg = SimConfig(params=dict(params), **sections)
+        _validate(cfg)
+    except ConfigError as exc:
+        # a wrong value may come from the user's file: say which file (the defaults are
+        # tested, so a bad value is the file's or an override's)
+        if path is not None and not str(exc).startswith(str(path)):
+            where = f"{path} (or an override)" if overrides else str(path)
+            raise ConfigError(f"{where}: {exc}") from None
+        raise
     return cfg
 
 
