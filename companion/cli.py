@@ -118,7 +118,10 @@ def run_once(
     try:
         policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
         opener = link_opener(cfg, url)
-    except (HumaqConfigError, LinkError) as exc:
+    except HumaqConfigError as exc:  # the [humaq] table of the user's config file
+        print(f"humaq companion: {cfg.source}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except LinkError as exc:
         print(f"humaq companion: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:

@@ -52,7 +52,12 @@ def load_policy(policy: Policy, path: Path | None) -> str:
     if path is None or not path.exists():
         return "fresh"
     state, _meta = qtables.load_state(path)
-    policy.load_state_dict(state)
+    try:
+        policy.load_state_dict(state)
+    except ValueError as exc:  # PolicyStateError: intact file, tables of another policy
+        backup = qtables.backup_path(path)
+        hint = f" (previous version: {backup})" if backup.exists() else ""
+        raise type(exc)(f"{path}: {exc}{hint}") from None
     return "loaded"
 
 
