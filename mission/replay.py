@@ -20,6 +20,8 @@ head sweeps seen in it (`mission.replay_telemetry`).
 from __future__ import annotations
 
 import bisect
+import contextlib
+import gc
 import itertools
 import time
 from collections.abc import Callable, Iterator
@@ -178,19 +180,21 @@ def replay_path(
     tap = _LogTap(reader, TelemetryBuilder(_head(inputs.config), companion, autopilot), ident)
     result = ReplayResult(source=str(source), mode="telemetry")
     result.recorded_end_reason = inputs.run_json.get("end_reason")
-    if inputs.can_rerun and tap.has_messages():
-        assert inputs.config is not None
-        link = ReplayLink(tap.incoming, ident)
-        inner = build_policy(inputs.config, inputs.initial_state, inputs.run_json.get("policy"))
-        policy = RecordingPolicy(inner, link)
-        result.initial_tables = policy.inner.tables()
-        result.summary = run_mission(
-            link, inputs.config, policy, stop_requested=_recorded_stop(inputs, link, result)
-        )
-        result.steps = policy.steps
-        result.final_tables = policy.inner.tables()
-        result.mode = "replay"
-    tap.drain()  # the rest of the log: telemetry and commands after the controller stopped
+    with _gc_paused():
+        if inputs.can_rerun and tap.has_messages():
+            assert inputs.config is not None
+            link = ReplayLink(tap.incoming, ident)
+            recorded_policy = inputs.run_json.get("policy")
+            inner = build_policy(inputs.config, inputs.initial_state, recorded_policy)
+            policy = RecordingPolicy(inner, link)
+            result.initial_tables = policy.inner.tables()
+            result.summary = run_mission(
+                link, inputs.config, policy, stop_requested=_recorded_stop(inputs, link, result)
+            )
+            result.steps = policy.steps
+            result.final_tables = policy.inner.tables()
+            result.mode = "replay"
+        tap.drain()  # the rest of the log: telemetry and commands after the controller stopped
     try:
         reader.check_found_frames()
     except TlogError as exc:
@@ -221,6 +225,20 @@ def replay_path(
         result.what_if = what_if(result.steps, inputs, qtables, config)
         result.what_if_updates = len(result.steps)
     return result
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """No cyclic garbage collection during the pass: hundreds of thousands of short-lived
+    message objects (freed by reference counting) would otherwise trigger collections that
+    scan the long-lived telemetry over and over. The previous state is restored."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _recorded_stop(inputs: RunInputs, link: ReplayLink, result: ReplayResult) -> Callable[[], bool]:
