@@ -51,7 +51,8 @@ class RecordingPolicy:
 
     def learn(self, next_obs: Observation, reached_goal: bool) -> UpdateRecord:
         record = self.inner.learn(next_obs, reached_goal)
-        assert self._open is not None, "learn() without decide(): the controller broke protocol"
+        if self._open is None:
+            raise RuntimeError("learn() without a decide() before it: Policy protocol broken")
         obs, decision, before = self._open
         self.steps.append(Step(obs, decision, next_obs, reached_goal, record, before))
         self._open = None

@@ -120,6 +120,7 @@ class TlogReader:
             )
 
     def __iter__(self) -> Iterator[TlogRecord]:
+        self.stats = ReadStats()  # each pass over the file counts afresh
         with self.path.open("rb") as f:
             size = self.path.stat().st_size
             if size == 0:
