@@ -40,6 +40,9 @@ from tests.reliability.harness import (
 RUN_WALL_LIMIT_S = 120.0  # a companion run that has not ended by then is a hang
 MAX_UPDATES = 6
 SPEEDUP = 20.0
+# through the proxy (Python, sharing the GIL with the simulator thread) a packet takes longer;
+# at a lower speedup that costs less vehicle time, so the 1.5 s ACK timeout keeps its meaning
+PROXY_SPEEDUP = 10.0
 DO_SET_SERVO = 183
 DO_SET_MODE = 176
 GUIDED = 15
@@ -137,7 +140,8 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
     cfg = write_companion_config(
         workdir / "companion.toml", companion_tables(workdir, resume=spec.get("resume", True))
     )
-    sim = WatchedSim("indoor", speedup=SPEEDUP, seed=seed, faults=spec.get("faults"))
+    speedup = PROXY_SPEEDUP if "cut" in spec else SPEEDUP
+    sim = WatchedSim("indoor", speedup=speedup, seed=seed, faults=spec.get("faults"))
     proxy = Proxy(sim.port) if "cut" in spec else None
     comp: Companion | None = None
     cut_at: dict[str, float] = {}
@@ -190,7 +194,8 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
 
 
 def _cutter(where: str, sim: WatchedSim, cut_at: dict[str, float]):
-    """A proxy hook that cuts the first connection mid-sweep or mid-drive of update 3."""
+    """A proxy hook that cuts the first connection mid-sweep (update 3) or at the first
+    driving setpoint after the first sweep while the simulator shows the rover under way."""
     state = {"servo": 0}
 
     def hook(proxy: Proxy, m: Any) -> None:
@@ -202,7 +207,7 @@ def _cutter(where: str, sim: WatchedSim, cut_at: dict[str, float]):
         if where == "sweep" and state["servo"] == 8 + 9 * 2 + 4:  # 4 sectors into sweep 3
             cut_at["t"] = sim.time_s()
             proxy.cut()
-        if where == "drive" and state["servo"] >= 8 + 9 * 2 and t == "SET_ATTITUDE_TARGET":
+        if where == "drive" and state["servo"] >= 8 and t == "SET_ATTITUDE_TARGET":
             # a driving setpoint while the simulator shows the rover under way
             assert sim.sim is not None
             if m.thrust > 0 and abs(sim.sim.body.speed) > 2 * MOVING_MPS:

@@ -23,8 +23,8 @@ from tests.reliability.harness import write_companion_config as write_config
 from tests.reliability.scenarios import (
     DO_SET_MODE,
     GUIDED,
+    PROXY_SPEEDUP,
     RUN_WALL_LIMIT_S,
-    SPEEDUP,
     companion_args,
     companion_tables,
 )
@@ -80,7 +80,7 @@ def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
     workdir.mkdir(parents=True, exist_ok=True)
     cfg = write_config(workdir / "companion.toml", companion_tables(workdir))
     frames = [f for _, f in intruder_frames()]
-    sim = WatchedSim("indoor", speedup=SPEEDUP, seed=seed)
+    sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
     proxy = Proxy(sim.port)
     state = {"n": 0, "stop": False}
 
@@ -167,7 +167,7 @@ def signing(workdir: Path, seed: int = 5) -> SigningResult:
     3. A GCS with a wrong key sending GUIDED and arm changes nothing either.
     """
     workdir.mkdir(parents=True, exist_ok=True)
-    sim = WatchedSim("indoor", speedup=SPEEDUP, seed=seed, signing_key=KEY)
+    sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed, signing_key=KEY)
     armed = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     hold_hb = mavlink.MAVLink_heartbeat_message(10, 3, armed, HOLD, 4, 3)
     spoofs = [
@@ -314,7 +314,7 @@ def pilot_takes_over(case: str, workdir: Path, seed: int = 6) -> PilotRun:
     outage = "outage" in case
     tables = companion_tables(workdir, run={"retake_guided": retake})
     cfg = write_config(workdir / "companion.toml", tables)
-    sim = WatchedSim("indoor", speedup=SPEEDUP, seed=seed)
+    sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
     proxy = Proxy(sim.port)
     comp = Companion(proxy.url, workdir, *companion_args(workdir, cfg, "run"))
     problems: list[str] = []
