@@ -109,6 +109,7 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
     Q changes are counted against the tables the policy was created with: set A's initial
     tables for a carried-over method (the paper's cumulative Tables VIII-XII), the set's own
     for a method that starts fresh every set."""
+    # imported here: only workers load the simulator and companion stack, not the CLI
     from mission.methods import build_policy, q_pairs
     from mission.metrics import q_change, set_name
     from mission.runner import run_once
