@@ -309,7 +309,7 @@ class _Run:
             self.head = Head(self.vehicle, self.config.head)
             try:
                 self.vehicle.connect()
-            except VehicleError as exc:
+            except (VehicleError, LinkError) as exc:  # LinkLost: the link dropped again
                 self.on_event(f"reconnect failed: {exc}")
                 link.close()
                 delay = min(delay * 2, rc.backoff_max_s)
