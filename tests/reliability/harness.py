@@ -249,7 +249,8 @@ class Proxy:
     other systems can be put between them (`inject`). `on_client_msg(proxy, msg)` sees every
     message the companion sends and may call `cut()`, which drops both connections like a
     radio link going down. While `hold` is set, new connections wait unanswered in the
-    listen backlog (a silent radio); they are served once it is cleared.
+    listen backlog (a silent radio); they are served once it is cleared. `flaps` closes the
+    next connections right after accepting them (a link that comes back for an instant).
     """
 
     def __init__(self, upstream_port: int) -> None:
@@ -263,6 +264,7 @@ class Proxy:
         self.cuts = 0
         self.injected = 0
         self.hold = False
+        self.flaps = 0  # this many next connections are closed as soon as they are accepted
         self._pair: tuple[socket.socket, socket.socket] | None = None
         self._inject: list[bytes] = []
         self._cut = False
@@ -313,6 +315,11 @@ class Proxy:
                             continue
                         if self._pair is not None:
                             client.close()  # one companion at a time
+                            continue
+                        if self.flaps > 0:  # a flapping radio: up for an instant, down again
+                            self.flaps -= 1
+                            self.connections += 1
+                            client.close()
                             continue
                         try:
                             up = socket.create_connection(("127.0.0.1", self.upstream_port), 5)

@@ -56,6 +56,7 @@ LINK_FAULTS: dict[str, dict[str, Any]] = {
     "delay 200 ms": {"faults": {"delay_s": 0.2}, "end": "update_limit"},
     "disconnect mid-sweep, resume": {"cut": "sweep", "end": "update_limit"},
     "disconnect mid-drive, resume": {"cut": "drive", "end": "update_limit"},
+    "disconnect, then a flapping reconnect": {"cut": "sweep", "flaps": 1, "end": "update_limit"},
     "disconnect mid-sweep, end cleanly": {"cut": "sweep", "resume": False, "end": "link_lost"},
     "simulator restart": {"restart": True, "end": "link_lost"},
 }
@@ -147,7 +148,7 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
     cut_at: dict[str, float] = {}
     try:
         if proxy is not None:
-            proxy.on_client_msg = _cutter(spec["cut"], sim, cut_at)
+            proxy.on_client_msg = _cutter(spec["cut"], sim, cut_at, spec.get("flaps", 0))
         url = proxy.url if proxy is not None else sim.url
         comp = Companion(url, workdir, *companion_args(workdir, cfg, "run"))
         if spec.get("restart") and comp.wait_for(lambda: comp.update_lines() >= 2, 60.0):
@@ -172,6 +173,8 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
             moving = any(abs(t.speed_mps) > MOVING_MPS for t in near)
         if proxy is not None and proxy.cuts != 1:
             problems.append(f"expected one cut, made {proxy.cuts}")
+        if proxy is not None and proxy.flaps:
+            problems.append("the flapping reconnect never happened")
         s = result.summary
         return FaultRun(
             fault=fault,
@@ -193,7 +196,7 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
         sim.close()
 
 
-def _cutter(where: str, sim: WatchedSim, cut_at: dict[str, float]):
+def _cutter(where: str, sim: WatchedSim, cut_at: dict[str, float], flaps: int = 0):
     """A proxy hook that cuts the first connection mid-sweep (update 3) or at the first
     driving setpoint after the first sweep while the simulator shows the rover under way."""
     state = {"servo": 0}
@@ -206,6 +209,7 @@ def _cutter(where: str, sim: WatchedSim, cut_at: dict[str, float]):
             state["servo"] += 1
         if where == "sweep" and state["servo"] == 8 + 9 * 2 + 4:  # 4 sectors into sweep 3
             cut_at["t"] = sim.time_s()
+            proxy.flaps = flaps
             proxy.cut()
         if where == "drive" and state["servo"] >= 8 and t == "SET_ATTITUDE_TARGET":
             # a driving setpoint while the simulator shows the rover under way

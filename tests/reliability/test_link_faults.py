@@ -26,6 +26,6 @@ def test_run_under_link_fault_ends_safe(fault: str, tmp_path) -> None:
     if "corrupt_out" in spec.get("faults", {}):
         assert run.bad_frames > 0  # the corrupted frames were seen, counted and dropped
     if spec.get("cut") and spec.get("resume", True):
-        assert run.reconnects == 1
+        assert run.reconnects == 1  # one resumed run (a flapped attempt is retried, not fatal)
     if spec.get("cut") == "drive":
         assert run.moving_at_cut  # the link died while the rover was under way
