@@ -32,3 +32,51 @@ def test_pilot_mode_change_stops_the_companion_and_it_retakes_only_if_configured
     assert run.safe, run.problems
     assert run.retook_guided == case.endswith("retake_guided=true")
     assert run.late_setpoints == 0
+
+
+class _Bytes:
+    """A ByteTransport (docs/interfaces.md §1) that hands out queued bytes."""
+
+    def __init__(self) -> None:
+        self.chunks: list[bytes] = []
+
+    def write(self, data: bytes) -> None:
+        pass
+
+    def read(self) -> bytes:
+        return self.chunks.pop(0) if self.chunks else b""
+
+    def wait(self, timeout_s: float) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def test_one_forged_signed_packet_does_not_blind_the_companion_to_its_autopilot() -> None:
+    import time
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from companion.link import Signing, VirtualLink
+    from tests.reliability.security import KEY, WRONG_KEY
+
+    def encoder(key: bytes, ticks: int) -> mavlink.MAVLink:
+        enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        s = enc.signing
+        s.secret_key, s.sign_outgoing, s.link_id, s.timestamp = key, True, 3, ticks
+        return enc
+
+    now = int((time.time() - 1420070400) * 100_000)
+    hb = mavlink.MAVLink_heartbeat_message(10, 3, 0, 0, 4, 3)
+    transport = _Bytes()
+    link = VirtualLink(transport, signing=Signing(KEY, reject_unsigned=True))
+    genuine = encoder(KEY, now + 10)
+    transport.chunks = [
+        bytes(hb.pack(genuine)),
+        bytes(hb.pack(encoder(WRONG_KEY, now + 10**12))),  # no key needed, same stream
+        bytes(hb.pack(genuine)),
+    ]
+    got = [link.recv(0.0) for _ in range(4)]
+    assert [m.get_type() for m in got if m is not None] == ["HEARTBEAT", "HEARTBEAT"]
+    assert link.counters.bad_signature_rejected == 1
