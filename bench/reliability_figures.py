@@ -137,8 +137,8 @@ def nobody_gets_in(root: Path) -> dict[str, Any]:
     pilots = {}
     for case in security.PILOT_CASES:
         p = security.pilot_takes_over(case, root / f"pilot-{len(pilots)}")
-        _line(f"  {case}: ended {p.end_reason}, setpoints after one heartbeat "
-              f"{p.late_setpoints}, took GUIDED back: {p.retook_guided}")  # fmt: skip
+        late = "" if p.retook_guided else f", setpoints after one heartbeat {p.late_setpoints}"
+        _line(f"  {case}: ended {p.end_reason}{late}, took GUIDED back: {p.retook_guided}")
         pilots[case] = dataclasses.asdict(p)
     for p in i.problems + s.problems + [x for v in pilots.values() for x in v["problems"]]:
         _line(f"      ! {p}")
