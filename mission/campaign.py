@@ -361,11 +361,21 @@ def _check_mission(mission: str) -> None:
 
 
 def load_campaign_results(out_dir: Path) -> list[RunResult]:
-    """Every results.jsonl under DIR (all missions × methods run into it so far)."""
-    files = sorted(Path(out_dir).glob(f"*/*/{RESULTS_FILE}"))
-    if not files:
-        raise CampaignError(f"{out_dir}: no {RESULTS_FILE} under <mission>/<method>/ (run first)")
-    return [r for f in files for r in read_results(f)]
+    """Every mission × method under DIR: its results.jsonl, or, for a campaign that was
+    stopped before writing one, the trials it finished (trial-NNN/trial.json)."""
+    results: list[RunResult] = []
+    for cell in sorted(p for p in Path(out_dir).glob("*/*") if p.is_dir()):
+        if (cell / RESULTS_FILE).is_file():
+            results += read_results(cell / RESULTS_FILE)
+            continue
+        for trial in sorted(cell.glob(f"trial-*/{TRIAL_FILE}")):
+            data = json.loads(trial.read_text())
+            results += [RunResult.from_json(r) for r in data["results"]]
+    if not results:
+        raise CampaignError(
+            f"{out_dir}: no {RESULTS_FILE} or finished trials under <mission>/<method>/ (run first)"
+        )
+    return results
 
 
 def summary_json(results: Sequence[RunResult], mission: str, method: str,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mission.campaign import CampaignPlan, default_settings, run_campaign
+from mission.campaign import CampaignPlan, default_settings, load_campaign_results, run_campaign
 from mission.runner import RunResult
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -117,6 +117,8 @@ def test_resume_reuses_only_identical_finished_trials(tmp_path: Path) -> None:
     stamp = trial_file.stat().st_mtime_ns
     again = run_campaign(CampaignPlan(settings=_settings(3), resume=True, **common), progress=False)
     assert again == first and trial_file.stat().st_mtime_ns == stamp  # reused, not rerun
+    (tmp_path / "indoor" / "humaq" / "results.jsonl").unlink()  # as if stopped before the end
+    assert sorted(load_campaign_results(tmp_path), key=repr) == sorted(first, key=repr)
     changed = run_campaign(
         CampaignPlan(settings=_settings(4), resume=True, **common), progress=False
     )
