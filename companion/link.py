@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import select
 import socket
 import time
@@ -26,12 +27,19 @@ from typing import Any, Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.mavframe import FastDecoder
+
 MAVLinkMessage = mavlink.MAVLink_message
 
 # MAVLink2 signing timestamps count 10 us units since 2015-01-01 (MAVLink signing spec).
 _SIGNING_EPOCH_S = 1420070400
 _SIGNING_TICKS_PER_S = 100_000
 _READ_CHUNK = 65536
+_V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
+_MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
+_KNOWN = mavlink.mavlink_map
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_DECODER = FastDecoder()  # plans are per message type, shared by every link
 
 
 class LinkError(Exception):
@@ -146,6 +154,7 @@ class Link(ABC):
         )
         self.mav.robust_parsing = True  # junk and CRC errors become BAD_DATA, never exceptions
         self._pending: deque[MAVLinkMessage] = deque()
+        self._rx = b""  # an incomplete frame at the end of the last read (see _feed)
         self._closed = False
         self._seen_badsig = 0
         if signing is not None:
@@ -221,7 +230,14 @@ class Link(ABC):
 
     def _feed(self, data: bytes) -> None:
         self.counters.bytes_received += len(data)
-        msgs = self.mav.parse_buffer(data)
+        buf = self._rx + data if self._rx else data
+        self._rx = b""
+        mav = self.mav
+        if mav.signing.secret_key is not None or mav.buf_len():
+            # signing configured: pymavlink checks (or asks about) every frame's signature
+            msgs = mav.parse_buffer(buf)
+        else:
+            msgs = self._split(buf)
         if not msgs:
             return
         ident = self.identity
@@ -250,12 +266,66 @@ class Link(ABC):
                 self.recorder.write_packet(bytes(msg.get_msgbuf()))
             self._pending.append(msg)
 
+    def _split(self, buf: bytes) -> list[Any]:
+        """The messages in `buf`, exactly as pymavlink's parse_buffer returns them, faster.
+
+        Frames are split by magic and length. Unsigned MAVLink2 frames of known ids are
+        decoded whole by companion.mavframe (CRC checked). Anything else (MAVLink1, signed,
+        unknown id, bad CRC or flags, a run of junk bytes) goes to pymavlink's parser alone,
+        exactly the bytes it would consume for it, so its BAD_DATA, MAVLink_unknown and
+        signature bookkeeping stay its own and its buffer is empty between calls. An
+        incomplete frame at the end waits in `_rx` for the next read, as in pymavlink's buffer.
+        """
+        mav = self.mav
+        decode = _DECODER.decode
+        out: list[Any] = []
+        n = len(buf)
+        i = 0
+        while i < n:
+            magic = buf[i]
+            if magic in (_V2, _V1):
+                if n - i < 3:
+                    break
+                flags = buf[i + 2]
+                if magic == _V2:
+                    end = i + buf[i + 1] + (25 if flags & _SIGNED else 12)
+                else:
+                    flags = -1  # MAVLink1: pymavlink's path
+                    end = i + buf[i + 1] + 8
+                if end > n:
+                    break
+                frame = buf[i:end]
+                if flags == 0 and (buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16) in _KNOWN:
+                    try:
+                        msg = decode(frame)
+                    except mavlink.MAVError:
+                        msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
+                    if msg is not None:
+                        mav.total_bytes_received += end - i
+                        mav.total_packets_received += 1
+                        out.append(msg)
+                        i = end
+                        continue
+            else:
+                found = _MAGIC.search(buf, i + 1)
+                end = found.start() if found else n
+                frame = buf[i:end]
+            msgs = mav.parse_buffer(frame)
+            if msgs:
+                out.extend(msgs)
+            i = end
+        if i < n:
+            self._rx = buf[i:]
+        return out
+
     def _count_bad(self, msg: Any) -> None:
         if getattr(msg, "reason", "") == "Invalid signature":
             sig = self.mav.signing
-            # pymavlink counts a wrong signature in badsig_count before asking the callback
+            # pymavlink counts a wrong signature in badsig_count before asking the callback;
+            # parse_buffer parses a whole read first, so consume those counts one at a time
+            # (jumping to the total filed all but one wrong signature of a read as unsigned)
             if sig.badsig_count > self._seen_badsig:
-                self._seen_badsig = sig.badsig_count
+                self._seen_badsig += 1
                 self.counters.bad_signature_rejected += 1
             else:
                 self.counters.unsigned_rejected += 1
@@ -275,6 +345,26 @@ class Link(ABC):
             sig.allow_unsigned_callback = _refuse_unsigned
         else:
             sig.allow_unsigned_callback = _accept_unsigned
+        self.mav.check_signature = _hash_first(self.mav)  # type: ignore[method-assign]
+
+
+def _hash_first(mav: Any) -> Any:
+    """pymavlink's check_signature with the hash checked before the timestamp is taken.
+
+    pymavlink records a packet's timestamp for its stream (link id, sysid, compid) before it
+    compares the signature, so one forged packet with a far-future timestamp, made without
+    the key, makes every later genuine packet of that stream "old": the autopilot goes
+    silent for the companion. ArduPilot checks the signature first; so does this.
+    """
+    check = mav.check_signature
+
+    def check_signature(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        digest = hashlib.sha256(mav.signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if digest != bytes(msgbuf[-6:]):
+            return False
+        return check(msgbuf, src_system, src_component)
+
+    return check_signature
 
 
 def _refuse_unsigned(_mav: Any, _msg_id: int) -> bool:
