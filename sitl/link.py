@@ -8,8 +8,8 @@ other's streams. The TCP server and the virtual endpoint only carry this object'
 from __future__ import annotations
 
 import collections
+import operator
 import random
-import struct
 from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -36,8 +36,6 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 }
 DEFAULT_STREAM_HZ = 1.0  # ArduPilot Rover's SRn_* defaults
 
-_V2_HEADER = struct.Struct("<BBBBBBBHB")
-
 
 _FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
 
@@ -47,23 +45,45 @@ def _crc16(data: bytes) -> int:
     return _FAST_CRC(data, 0xFFFF) if _FAST_CRC is not None else mav.x25crc(data).crc
 
 
-_SCALAR, _ARRAY, _CHARS = 0, 1, 2
-_PAYLOAD_SPECS: dict[type, tuple[struct.Struct, tuple[tuple[str, int], ...]]] = {}
+class _PayloadSpec:
+    """How pymavlink's generated `pack()` lays one message type out, worked out once: its
+    wire-order fields (char arrays packed from the raw bytes, other arrays flattened) read
+    by one attrgetter, the message id bytes and the CRC extra byte."""
+
+    __slots__ = ("arrays", "get", "ident", "pack")
+
+    def __init__(self, cls: type) -> None:
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        names = []
+        arrays = []
+        for i, (name, length) in enumerate(
+            zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
+        ):
+            if types[name] == "char":
+                names.append(f"_{name}_raw")
+            else:
+                names.append(name)
+                if length:
+                    arrays.append(i)
+        get = operator.attrgetter(*names)
+        self.get = get if len(names) > 1 else (lambda m: (get(m),))
+        self.arrays = frozenset(arrays)
+        self.pack = cls.unpacker.pack
+        msgid = cls.id
+        # message id (3 bytes, little-endian) and the CRC extra: fixed per type
+        self.ident = (
+            bytes((msgid & 0xFF, msgid >> 8 & 0xFF, msgid >> 16)),
+            bytes((cls.crc_extra,)),
+        )
 
 
-def _payload_spec(cls: type) -> tuple[struct.Struct, tuple[tuple[str, int], ...]]:
-    """How pymavlink's generated `pack()` lays a message out: its wire-order fields, each a
-    scalar, an array (flattened) or a char array (packed from the raw bytes)."""
+_PAYLOAD_SPECS: dict[type, _PayloadSpec] = {}
+
+
+def _payload_spec(cls: type) -> _PayloadSpec:
     spec = _PAYLOAD_SPECS.get(cls)
     if spec is None:
-        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-        fields = []
-        for name, length in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
-            if types[name] == "char":
-                fields.append((f"_{name}_raw", _CHARS))
-            else:
-                fields.append((name, _ARRAY if length else _SCALAR))
-        spec = _PAYLOAD_SPECS[cls] = (cls.unpacker, tuple(fields))
+        spec = _PAYLOAD_SPECS[cls] = _PayloadSpec(cls)
     return spec
 
 
@@ -72,14 +92,17 @@ def payload_of(msg: mav.MAVLink_message) -> bytes:
     object, so one telemetry message built per tick is serialised once for all links."""
     cached = msg.__dict__.get("_sitl_payload")
     if cached is None:
-        packer, fields = _payload_spec(type(msg))
-        values: list = []
-        for name, kind in fields:
-            if kind == _ARRAY:
-                values.extend(getattr(msg, name))
-            else:
-                values.append(getattr(msg, name))
-        payload = packer.pack(*values)
+        spec = _PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))
+        values = spec.get(msg)
+        if spec.arrays:
+            flat: list = []
+            for i, v in enumerate(values):
+                if i in spec.arrays:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            values = flat
+        payload = spec.pack(*values)
         cached = payload.rstrip(b"\x00") or payload[:1]
         msg._sitl_payload = cached  # type: ignore[attr-defined]
     return cached
@@ -88,12 +111,11 @@ def payload_of(msg: mav.MAVLink_message) -> bytes:
 def frame_v2(msg: mav.MAVLink_message, seq: int, sysid: int, compid: int) -> bytes:
     """An unsigned MAVLink2 frame, byte-identical to pymavlink's `msg.pack(mav)`."""
     payload = payload_of(msg)
-    msgid = msg.get_msgId()  # not msg.id: some messages have a field called "id"
-    header = _V2_HEADER.pack(
-        253, len(payload), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16
-    )
-    crc = _crc16(header[1:] + payload + bytes((msg.crc_extra,)))
-    return header + payload + crc.to_bytes(2, "little")
+    # by class, not msg.id: some messages have a field called "id"
+    ident, extra = (_PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))).ident
+    covered = bytes((len(payload), 0, 0, seq, sysid, compid)) + ident + payload
+    crc = _crc16(covered + extra)
+    return b"\xfd" + covered + crc.to_bytes(2, "little")
 
 
 class Link:
