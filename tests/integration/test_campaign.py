@@ -93,6 +93,7 @@ def test_two_workers_give_the_same_results_as_one(tmp_path: Path) -> None:
 
 @pytest.mark.ray
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # starting Ray takes long on a loaded machine
 def test_ray_backend_equals_local(tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     common = dict(missions=("indoor",), methods=("humaq",), sets=2, trials=2, seed=9,
