@@ -88,6 +88,7 @@ class ReplayResult:
     final_tables: dict[str, np.ndarray] = field(default_factory=dict)
     what_if: list[WhatIfDiff] | None = None
     what_if_updates: int = 0
+    rng_state_end: dict[str, Any] | None = None  # the policy generator after the run
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -162,8 +163,14 @@ def replay_path(
     qtables: Path | None = None,
     config: Path | None = None,
     settings: ReplaySettings | None = None,
+    rng_state: dict[str, Any] | None = None,
 ) -> ReplayResult:
-    """Replay a run directory or a tlog; see the module docstring. Raises ReplayError."""
+    """Replay a run directory or a tlog; see the module docstring. Raises ReplayError.
+
+    `rng_state`: the policy generator's state when this run began, for a run that followed
+    another with the same policy object (campaign sets B-E): `rng_state_end` of the replay of
+    the run before it. Without it (and without one in run.json) the generator starts from
+    run.seed, as `humaq companion` starts it."""
     settings = settings or load_settings()
     inputs = resolve_inputs(source, config_path=config, qtables_path=qtables)
     alternative = inputs.run_dir is not None and (qtables is not None or config is not None)
@@ -184,7 +191,9 @@ def replay_path(
         if inputs.can_rerun and tap.has_messages():
             assert inputs.config is not None
             link = ReplayLink(tap.incoming, ident)
-            recorded_policy = inputs.run_json.get("policy")
+            recorded_policy = dict(inputs.run_json.get("policy") or {})
+            if rng_state is not None:
+                recorded_policy["rng_state"] = rng_state
             inner = build_policy(inputs.config, inputs.initial_state, recorded_policy)
             policy = RecordingPolicy(inner, link)
             result.initial_tables = policy.inner.tables()
@@ -193,6 +202,7 @@ def replay_path(
             )
             result.steps = policy.steps
             result.final_tables = policy.inner.tables()
+            result.rng_state_end = inner.rng.bit_generator.state
             result.mode = "replay"
         tap.drain()  # the rest of the log: telemetry and commands after the controller stopped
     try:

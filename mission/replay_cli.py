@@ -68,6 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="replay settings TOML over mission/replay_defaults.toml",
     )
+    p.add_argument(
+        "--after",
+        type=Path,
+        metavar="RUN_DIR",
+        action="append",
+        default=[],
+        help="a run this one followed with the same policy (campaign sets A-E; repeat in "
+        "order): replayed first so its exploration generator carries on",
+    )
     p.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no per-update lines")
     return p
@@ -135,12 +144,21 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         settings = load_settings(args.settings)
+        rng_state = None
+        for earlier in args.after:
+            before = replay_path(earlier, settings=settings, rng_state=rng_state)
+            if before.rng_state_end is None:
+                raise ReplayError(
+                    f"{earlier}: cannot be re-run, so it cannot precede {args.source}"
+                )
+            rng_state = before.rng_state_end
         result = replay_path(
             args.source,
             verify=args.verify,
             qtables=args.qtables,
             config=args.config,
             settings=settings,
+            rng_state=rng_state,
         )
         if args.plot is not None:
             from mission.replay_plots import write_plots

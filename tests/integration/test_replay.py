@@ -250,3 +250,30 @@ def test_cli_bad_input_is_one_line_without_traceback(tmp_path):
     (tmp_path / "x.tlog").write_bytes(b"\x00" * 100)
     proc = _cli(str(tmp_path / "x.tlog"))
     assert proc.returncode == 2 and "not a tlog" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_campaign_set_b_replays_after_set_a(tmp_path):
+    """A campaign carries one policy (and its generator) from set A into set B: set B is
+    reproduced once set A's replay hands its generator state on (`--after`)."""
+    mission = load_mission(MISSION)
+    cfg = with_overrides(
+        load_config(),
+        {"run": {"seed": SEED, "max_updates": 3},
+         "goal": {"light_threshold": mission.goal.light_threshold}},
+    )  # fmt: skip
+    policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(SEED))
+    for name in ("A", "B"):
+        link = VirtualLink(VirtualSitl(mission, seed=SEED).connect())
+        try:
+            run_mission(link, cfg, policy, tmp_path / name)
+        finally:
+            link.close()
+    set_a = replay_path(tmp_path / "A", verify=True)
+    assert set_a.mismatches == []
+    alone = replay_path(tmp_path / "B", verify=True)
+    assert alone.mismatches  # set A's exploration moved the generator on
+    chained = replay_path(tmp_path / "B", verify=True, rng_state=set_a.rng_state_end)
+    assert chained.mismatches == [] and chained.tables_identical is True
+    proc = _cli(str(tmp_path / "B"), "--after", str(tmp_path / "A"), "--verify", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["mismatches"] == 0
