@@ -312,6 +312,8 @@ def kill_table_saves(workdir: Path, kills: int = 60, seed: int = 0) -> SaveKills
             res.problems.append(f"file is version {version}, last saved {acked}")
         acked = version
         backup = qtables.backup_path(path)
+        if version == 0 and not backup.exists():
+            continue  # killed before the first save made a backup of the first version
         try:
             _, bmeta = qtables.load_state(backup)
             if bmeta["version"] not in (version - 1, version):
