@@ -14,6 +14,7 @@ import math
 import multiprocessing
 import os
 import random
+import re
 import signal
 import time
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ SPEEDUP = 20.0
 # through the proxy (Python, sharing the GIL with the simulator thread) a packet takes longer;
 # at a lower speedup that costs less vehicle time, so the 1.5 s ACK timeout keeps its meaning
 PROXY_SPEEDUP = 10.0
+BACKOFF = re.compile(r"reconnect attempt \d+/\d+ in ([0-9.]+) s")
 DO_SET_SERVO = 183
 DO_SET_MODE = 176
 GUIDED = 15
@@ -76,6 +78,7 @@ class FaultRun:
     reconnects: int = 0
     moving_at_cut: bool | None = None
     detail: str = ""
+    backoff_s: list[float] = field(default_factory=list)  # waits before reconnect attempts
 
     @property
     def safe(self) -> bool:
@@ -187,6 +190,7 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
             reconnects=result.stdout.count("reconnected: resuming"),
             moving_at_cut=moving,
             detail=s.get("detail", ""),
+            backoff_s=[float(x) for x in BACKOFF.findall(result.stdout)],
         )
     finally:
         if comp is not None:

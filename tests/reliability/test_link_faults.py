@@ -27,5 +27,7 @@ def test_run_under_link_fault_ends_safe(fault: str, tmp_path) -> None:
         assert run.bad_frames > 0  # the corrupted frames were seen, counted and dropped
     if spec.get("cut") and spec.get("resume", True):
         assert run.reconnects == 1  # one resumed run (a flapped attempt is retried, not fatal)
+    if spec.get("flaps"):
+        assert run.backoff_s == [0.3, 0.6]  # the flapped attempt, then one after twice the wait
     if spec.get("cut") == "drive":
         assert run.moving_at_cut  # the link died while the rover was under way
