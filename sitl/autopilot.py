@@ -414,12 +414,16 @@ class Autopilot:
             elif self.mode in (RTL, SMART_RTL):
                 hx, hy = self.home_xy
                 want_speed, want_rate = self._to_point(hx, hy, p.get("WP_SPEED"), gain)
-        want_rate = max(-max_rate, min(max_rate, want_rate))
+        # clamps written out (exactly max(lo, min(hi, x))): builtin calls cost per tick
+        want_rate = want_rate if want_rate < max_rate else max_rate
+        want_rate = want_rate if want_rate > -max_rate else -max_rate
         # speed ramp: ATC_ACCEL_MAX speeding up, ATC_DECEL_MAX slowing down
         cur = self.speed_demand
         slowing = abs(want_speed) < abs(cur) or want_speed * cur < 0
         step = (self._decel if slowing else self._accel) * dt
-        self.speed_demand = cur + max(-step, min(step, want_speed - cur))
+        delta = want_speed - cur
+        delta = delta if delta < step else step
+        self.speed_demand = cur + (delta if delta > -step else -step)
         return self.speed_demand, want_rate
 
     def _to_point(self, x: float, y: float, speed: float, gain: float) -> tuple[float, float]:

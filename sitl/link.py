@@ -190,7 +190,8 @@ class Link:
                 if t <= now:
                     t = now + interval
                 entry[1] = t
-            soonest = min(soonest, t)
+            if t < soonest:  # min(soonest, t) without the call: ~14 streams per due tick
+                soonest = t
         self.next_stream_due = soonest
         return due
 

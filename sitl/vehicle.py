@@ -49,14 +49,19 @@ class RoverBody:
     ) -> None:
         """Advance by dt under the autopilot's (already rate-limited) speed/turn demands."""
         cfg = self.cfg
-        v = max(-cfg.max_speed_mps, min(cfg.max_speed_mps, speed)) * terrain.traction
+        # clamps written out, exactly max(lo, min(hi, x)): builtin calls cost per tick
+        top = cfg.max_speed_mps
+        v = speed if speed < top else top
+        v = (v if v > -top else -top) * terrain.traction
         want = turn_rate * terrain.turn_traction
         if not self._skid:
             # Ackermann: the turn rate follows from speed and steering lock; none when stopped
             limit = abs(v) * self._max_steer_tan / cfg.wheelbase_m
             want = max(-limit, min(limit, want))
         dw = self._turn_accel * dt
-        self.turn_rate += max(-dw, min(dw, want - self.turn_rate))
+        dr = want - self.turn_rate
+        dr = dr if dr < dw else dw
+        self.turn_rate += dr if dr > -dw else -dw
         self.speed = v
         moving = v != 0.0 or self.turn_rate != 0.0
         if not moving:
