@@ -1,0 +1,169 @@
+"""Campaign throughput: simulated seconds per wall second, in process, 1 and 2 workers.
+
+Issue 4's target is >= 500 simulated s per wall s per worker, and 2 workers >= 1.7x one.
+Printed side by side (nothing asserted: machines are noisy; medians of --repeat runs):
+
+1. One run (`mission.runner.run_once`, HuMAQ, the campaign's settings): sim-s per wall-s.
+2. The same run split by plain perf_counter timers: the simulator's step() and receive(),
+   the companion's byte parsing (Link._feed), and the rest of the companion; per message.
+3. The codec alone, per message: the companion's frame decode (companion.mavframe, beside
+   pymavlink's decode) and the simulator's frame encode (sitl.link.frame_v2).
+4. K worker processes (multiprocessing), each doing whole runs: total and per-worker rates.
+
+    .venv/bin/python bench/bench_throughput.py [--mission indoor] [--repeat 3] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+import companion.link as clink
+import sitl.simulator as ssim
+from companion.mavframe import FastDecoder
+from mission.campaign import load_settings
+from mission.methods import build_policy
+from mission.runner import run_once
+from sitl.link import frame_v2
+
+
+def one_run(mission: str, seed: int) -> tuple[float, float, int]:
+    """(simulated s, wall s, updates) of one in-process HuMAQ run."""
+    settings = load_settings()
+    policy = build_policy("humaq", settings["methods"]["humaq"], seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        r = run_once(
+            mission=mission, method="humaq", policy=policy, run_index=0, sim_seed=seed,
+            policy_seed=seed, run_dir=Path(tmp) / "r", settings=settings.get("runner"),
+        )  # fmt: skip
+    return r.sim_time_s, r.wall_s, r.updates
+
+
+class _Timers:
+    """Wrap methods with perf_counter accumulators (class-level, restored afterwards)."""
+
+    def __init__(self, targets: dict[str, tuple[type, str]]) -> None:
+        self.targets = targets
+        self.total = dict.fromkeys(targets, 0.0)
+        self.calls = dict.fromkeys(targets, 0)
+        self._saved: list[tuple[type, str, object]] = []
+
+    def __enter__(self) -> _Timers:
+        for key, (cls, name) in self.targets.items():
+            f = getattr(cls, name)
+            self._saved.append((cls, name, f))
+
+            def timed(*a, _f=f, _k=key, **kw):
+                t = time.perf_counter()
+                try:
+                    return _f(*a, **kw)
+                finally:
+                    self.total[_k] += time.perf_counter() - t
+                    self.calls[_k] += 1
+
+            setattr(cls, name, timed)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for cls, name, f in self._saved:
+            setattr(cls, name, f)
+
+
+def breakdown(mission: str, seed: int) -> None:
+    targets = {
+        "sim step": (ssim.Simulator, "step"),
+        "sim receive": (ssim.Simulator, "receive"),
+        "companion parse": (clink.Link, "_feed"),
+    }
+    with _Timers(targets) as t:
+        sim_s, wall, _ = one_run(mission, seed)
+    rest = wall - sum(t.total.values())
+    print(f"== breakdown of one run ({sim_s:.0f} sim s, {wall:.2f} wall s with timers)")
+    ticks = t.calls["sim step"]
+    for key, total in t.total.items():
+        per_call = total / max(1, t.calls[key]) * 1e6
+        print(f"   {key:16s} {total:6.2f} s  {total / sim_s * 1e3:6.2f} ms per sim s"
+              f"  ({per_call:6.1f} us per call, {t.calls[key]} calls)")  # fmt: skip
+    print(f"   {'companion rest':16s} {rest:6.2f} s  {rest / sim_s * 1e3:6.2f} ms per sim s")
+    print(f"   ticks per sim s: {ticks / sim_s:.0f}; budget at 500x: 2.00 ms per sim s in all")
+
+
+def codec() -> None:
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = [
+        enc.attitude_encode(1234, 0.0, 0.0, 0.3, 0.0, 0.0, 0.1),
+        enc.named_value_float_encode(1234, b"LIGHT", 512.0),
+        enc.distance_sensor_encode(5, 3, 255, 100, 1, 0, 0, 0),
+    ]
+    fast = FastDecoder()
+    n = 20000
+    print("== codec per message (us): companion decode (mavframe) | pymavlink decode | sitl encode")
+    for msg in msgs:
+        frame = bytes(msg.pack(enc))
+        times = []
+        for fn in (
+            lambda f=frame: fast.decode(f),
+            lambda f=frame: enc.decode(bytearray(f)),
+            lambda m=msg: (m.__dict__.pop("_sitl_payload", None), frame_v2(m, 1, 1, 1)),
+        ):
+            t = time.perf_counter()
+            for _ in range(n):
+                fn()
+            times.append((time.perf_counter() - t) / n * 1e6)
+        print(f"   {msg.get_type():18s} {times[0]:6.2f} | {times[1]:6.2f} | {times[2]:6.2f}")
+
+
+def _worker(args: tuple[str, int]) -> tuple[float, float, int]:
+    return one_run(*args)
+
+
+def workers(mission: str, seed: int, k: int, runs_per_worker: int) -> tuple[float, float]:
+    """(total sim-s per wall-s, per-worker sim-s per wall-s) with k processes, every job
+    the same run (same seed: equal lengths, so the pool is never waiting on one long run)."""
+    jobs = [(mission, seed)] * (k * runs_per_worker)
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(k) as pool:
+        pool.map(_worker, [(mission, seed)] * k)  # warm up imports in every worker
+        t = time.perf_counter()
+        results = pool.map(_worker, jobs, chunksize=1)
+        wall = time.perf_counter() - t
+    sim = sum(r[0] for r in results)
+    busy = sum(r[1] for r in results)
+    return sim / wall, sim / busy
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--mission", default="indoor")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--runs-per-worker", type=int, default=2)
+    args = p.parse_args()
+    rates = []
+    for _ in range(args.repeat):
+        sim_s, wall, updates = one_run(args.mission, args.seed)
+        rates.append(sim_s / wall)
+    med = statistics.median(rates)
+    print(f"== one in-process run ({args.mission}, seed {args.seed}, {updates} updates, "
+          f"{sim_s:.0f} sim s): median {med:.0f} sim-s per wall-s over {args.repeat} "
+          f"(min {min(rates):.0f}, max {max(rates):.0f}); target 500")  # fmt: skip
+    breakdown(args.mission, args.seed)
+    codec()
+    if args.workers > 0:
+        one_total, _ = workers(args.mission, args.seed, 1, args.runs_per_worker)
+        k_total, k_each = workers(args.mission, args.seed, args.workers, args.runs_per_worker)
+        print(f"== worker processes ({args.runs_per_worker} runs each of seed {args.seed}): "
+              f"1 worker {one_total:.0f} sim-s/wall-s; {args.workers} workers {k_total:.0f} "
+              f"in total ({k_total / one_total:.2f}x one; target 1.7x), {k_each:.0f} per "
+              f"worker while running")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
