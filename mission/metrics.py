@@ -178,6 +178,7 @@ class SetStats:
     contacts: Interval
     q_increased: dict[str, Interval]
     q_decreased: dict[str, Interval]
+    q_total: dict[str, Interval]  # the paper's "Total Change": increased + decreased
 
 
 @dataclass(frozen=True)
@@ -216,11 +217,21 @@ def summarize(results: Sequence[RunResult], confidence: float = 0.95) -> list[Ce
                     success=success_rate([r.reached_goal for r in rs]),
                     contacts=mean_interval([r.contacts for r in rs], confidence),
                     q_increased={
-                        a: mean_interval([r.q_changes[a][0] for r in rs if a in r.q_changes])
+                        a: mean_interval(
+                            [r.q_changes[a][0] for r in rs if a in r.q_changes], confidence
+                        )
                         for a in agents
                     },
                     q_decreased={
-                        a: mean_interval([r.q_changes[a][1] for r in rs if a in r.q_changes])
+                        a: mean_interval(
+                            [r.q_changes[a][1] for r in rs if a in r.q_changes], confidence
+                        )
+                        for a in agents
+                    },
+                    q_total={
+                        a: mean_interval(
+                            [sum(r.q_changes[a]) for r in rs if a in r.q_changes], confidence
+                        )
                         for a in agents
                     },
                 )

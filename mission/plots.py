@@ -63,7 +63,7 @@ def fig11(cells: Sequence[Cell], mission: str, agent: str, path: Path) -> Path |
         return None
     fig, ax = plt.subplots(figsize=(6, 4))
     for c in mine:
-        totals = np.array([s.q_increased[agent].mean + s.q_decreased[agent].mean for s in c.sets])
+        totals = np.array([s.q_total[agent].mean for s in c.sets])
         individual = np.diff(totals, prepend=0.0)
         ax.plot(range(len(totals)), individual, marker="o", label=c.method)
     _set_axis(ax, max(len(c.sets) for c in mine))

@@ -164,6 +164,7 @@ def _q_section(cells: Sequence[Cell]) -> list[str]:
                 [
                     ["Value increased", *(s.q_increased[a].format() for s in c.sets)],
                     ["Value decreased", *(s.q_decreased[a].format() for s in c.sets)],
+                    ["Total change", *(s.q_total[a].format() for s in c.sets)],
                 ],
             )
     return lines

@@ -54,6 +54,7 @@ def test_summarize_means_intervals_and_convergence() -> None:
     assert h.sets[2].time_s.mean == 145.0
     assert h.sets[1].q_increased["goal"].mean == 20.0
     assert h.sets[2].q_decreased["obstacle"].mean == 2.0
+    assert h.sets[2].q_total["obstacle"].mean == 5.0  # 3 increased + 2 decreased
     # of the mean sequence 61, 41, 29 with L = 29: (41-29)/(61-29) = 0.375, (29-29)/12 = 0, –
     assert h.speeds_of_mean == [pytest.approx(0.375), 0.0, None]
     # per trial: (40-30)/(60-30) = 1/3 and (42-28)/(62-28) = 14/34
