@@ -18,7 +18,8 @@ from companion.humaq.config import load_humaq_config
 from companion.humaq.states import perceive
 from companion.humaq.types import Observation, Sweep
 
-CFG = load_humaq_config()  # gamma 0.6, beta 0.5 / (1 + n), floor 0.05
+# the hand-computed numbers below use gamma 0.6 and the default beta 0.5 / (1 + n), floor 0.05
+CFG = load_humaq_config({"learning": {"gamma": 0.6}})
 
 
 def obs(light, range_cm=(255,) * 8, heading=0.0, low=False, critical=False):

@@ -16,7 +16,10 @@ from companion.humaq.learner import HuMAQ
 from companion.humaq.states import perceive
 from companion.humaq.types import Observation, Sweep
 
-GREEDY = {"exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 0.0}}
+GREEDY = {
+    "exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 0.0},
+    "learning": {"gamma": 0.6},  # the hand-computed numbers below use it
+}
 CFG = load_humaq_config(GREEDY)
 # b1 = sector 3, b2 = sector 6, b3 = sector 1
 LIGHT = (10, 50, 20, 90, 0, 0, 70, 5)
