@@ -195,7 +195,10 @@ class TlogReader:
             if m >= size:
                 stats.damage.append(Damage(p, size - p, "truncated"))
                 return
-            n = frame_len(data, m, size)
+            if data[m] == _MAGIC_V2 and m + 3 <= size and data[m + 2] == 0:
+                n = data[m + 1] + _OVERHEAD_V2  # the common case: unsigned MAVLink2
+            else:
+                n = frame_len(data, m, size)
             if n == 0:
                 p = self._skip(data, p, size, last_ts, "no MAVLink frame")
                 continue
