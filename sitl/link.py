@@ -8,6 +8,7 @@ other's streams. The TCP server and the virtual endpoint only carry this object'
 from __future__ import annotations
 
 import collections
+import hashlib
 import operator
 import random
 from collections.abc import Iterable
@@ -300,6 +301,8 @@ class Link:
         s.allow_unsigned_callback = (
             (lambda _m, _id: True) if trust_link else (lambda _m, msgid: msgid in accept_unsigned)
         )
+        if "check_signature" not in self.mav.__dict__:
+            self.mav.check_signature = _hash_first(self.mav)  # type: ignore[method-assign]
 
     def disable_signing(self) -> None:
         s = self.mav.signing
@@ -318,6 +321,24 @@ class Link:
         self._out.clear()
         self._out_delayed.clear()
         self._in_delayed.clear()
+
+
+def _hash_first(m: mav.MAVLink) -> object:
+    """pymavlink's check_signature, with the signature compared before the timestamp is kept.
+
+    pymavlink stores a packet's timestamp for its stream before comparing the hash, so one
+    forged packet (no key needed) with a far-future timestamp would make every later genuine
+    packet of that stream "old". ArduPilot's mavlink_signature_check compares the hash first.
+    """
+    check = m.check_signature
+
+    def check_signature(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        key = m.signing.secret_key
+        if key is None or hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6] != msgbuf[-6:]:
+            return False
+        return check(msgbuf, src_system, src_component)
+
+    return check_signature
 
 
 def make_link_rng(seed: int, index: int) -> random.Random:
