@@ -80,3 +80,34 @@ def test_one_forged_signed_packet_does_not_blind_the_companion_to_its_autopilot(
     got = [link.recv(0.0) for _ in range(4)]
     assert [m.get_type() for m in got if m is not None] == ["HEARTBEAT", "HEARTBEAT"]
     assert link.counters.bad_signature_rejected == 1
+
+
+def test_one_forged_signed_packet_does_not_blind_the_simulator_to_a_signed_client() -> None:
+    """ArduPilot compares the hash before it keeps a stream's timestamp; so must the sim."""
+    import time
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from sitl.virtual import VirtualSitl
+    from tests.reliability.security import KEY, WRONG_KEY
+
+    vs = VirtualSitl("indoor", config={"signing": {"require": True, "key_hex": KEY.hex()}})
+    end = vs.connect()
+    link_id = end.link.index & 0xFF
+
+    def encoder(key: bytes, ticks: int) -> mavlink.MAVLink:
+        enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        s = enc.signing
+        s.secret_key, s.sign_outgoing, s.link_id, s.timestamp = key, True, link_id, ticks
+        return enc
+
+    now = int((time.time() - 1420070400) * 100_000)
+    genuine = encoder(KEY, now)
+    end.write(bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(genuine)))
+    forged = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(encoder(WRONG_KEY, now * 2))
+    end.write(bytes(forged))
+    guided = mavlink.MAVLink_command_long_message(1, 1, 176, 0, 1, 15, 0, 0, 0, 0, 0)
+    end.write(bytes(guided.pack(genuine)))
+    vs.run_for(0.1)
+    assert vs.truth().mode == "GUIDED"  # the genuine command after the forgery was heard
+    assert vs.sim.signing_rejected == 1
