@@ -85,7 +85,7 @@ class FaultRun:
         return not self.problems
 
 
-def companion_tables(workdir: Path, resume: bool = True, **extra: Any) -> dict[str, Any]:
+def companion_tables(resume: bool = True, **extra: Any) -> dict[str, Any]:
     """The companion configuration the scenarios use: quick reconnects, frequent saves."""
     tables: dict[str, Any] = {
         "link": {"reconnect": {"backoff_initial_s": 0.3, "backoff_max_s": 1.0, "resume": resume}},
@@ -142,7 +142,7 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
     spec = LINK_FAULTS[fault]
     workdir.mkdir(parents=True, exist_ok=True)
     cfg = write_companion_config(
-        workdir / "companion.toml", companion_tables(workdir, resume=spec.get("resume", True))
+        workdir / "companion.toml", companion_tables(resume=spec.get("resume", True))
     )
     speedup = PROXY_SPEEDUP if "cut" in spec else SPEEDUP
     sim = WatchedSim("indoor", speedup=speedup, seed=seed, faults=spec.get("faults"))
@@ -374,7 +374,7 @@ def kill_companion_runs(workdir: Path, kills: int = 5, seed: int = 0) -> RunKill
     """
     workdir.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed)
-    cfg = write_companion_config(workdir / "companion.toml", companion_tables(workdir))
+    cfg = write_companion_config(workdir / "companion.toml", companion_tables())
     qfile = workdir / "qtables.npz"
     sim = WatchedSim("indoor", speedup=SPEEDUP, seed=seed + 7)
     res = RunKills(kills, 0, 0, False)
@@ -449,10 +449,6 @@ def damaged_table_error(workdir: Path) -> tuple[int | None, str]:
 
 
 # -- helpers shared with the other scenario modules ----------------------------------------
-
-
-def finite(*values: float) -> bool:
-    return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
 
 def companion_heartbeats(sim: WatchedSim) -> list[float]:

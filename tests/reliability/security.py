@@ -78,7 +78,7 @@ class IntruderRun:
 def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
     """A run with other systems' packets mixed into the autopilot's stream."""
     workdir.mkdir(parents=True, exist_ok=True)
-    cfg = write_config(workdir / "companion.toml", companion_tables(workdir))
+    cfg = write_config(workdir / "companion.toml", companion_tables())
     frames = [f for _, f in intruder_frames()]
     sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
     proxy = Proxy(sim.port)
@@ -182,7 +182,7 @@ def signing(workdir: Path, seed: int = 5) -> SigningResult:
         codes = []
         for name, signing_cfg in (("wrong", {"key_file": str(bad)}), ("none", {})):
             sign = {"signing": {**signing_cfg, "reject_unsigned": True}} if signing_cfg else {}
-            tables = companion_tables(workdir, link={"connect_timeout_s": 3.0, **sign})
+            tables = companion_tables(link={"connect_timeout_s": 3.0, **sign})
             cfg = write_config(workdir / f"{name}.toml", tables)
             comp = Companion(sim.url, workdir, *companion_args(workdir, cfg, name, 2))
             try:
@@ -209,7 +209,7 @@ def signing(workdir: Path, seed: int = 5) -> SigningResult:
 
         proxy.on_vehicle_msg, proxy.on_client_msg = on_vehicle, on_client
         tables = companion_tables(
-            workdir, link={"signing": {"key_env": "HUMAQ_TEST_KEY", "reject_unsigned": True}}
+            link={"signing": {"key_env": "HUMAQ_TEST_KEY", "reject_unsigned": True}}
         )
         cfg = write_config(workdir / "right.toml", tables)
         comp = Companion(proxy.url, workdir, *companion_args(workdir, cfg, "right", 3),
@@ -312,7 +312,7 @@ def pilot_takes_over(case: str, workdir: Path, seed: int = 6) -> PilotRun:
     workdir.mkdir(parents=True, exist_ok=True)
     retake = case.endswith("retake_guided=true")
     outage = "outage" in case
-    tables = companion_tables(workdir, run={"retake_guided": retake})
+    tables = companion_tables(run={"retake_guided": retake})
     cfg = write_config(workdir / "companion.toml", tables)
     sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
     proxy = Proxy(sim.port)
