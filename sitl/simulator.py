@@ -215,7 +215,8 @@ class Simulator:
         body = self.body
         body.step(dt, speed, rate, self.terrain, self.world, self._rng_motion)
         head_moving = self.head.moving
-        self.head.step(dt)
+        if head_moving:  # a head at its target does not move (Head.step's own early return)
+            self.head.step(dt)
         self.battery.step(dt, body.speed, body.turn_rate, head_moving)
 
         light_due = now >= self._next_light - 1e-9
