@@ -113,8 +113,10 @@ def run_once(
     *,
     json_out: bool,
     print_fn: Callable[[str], None] = print,
+    record_extra: dict[str, Any] | None = None,
 ) -> int:
-    """Build the link and the HuMAQ policy, run, print the summary; shared with `humaq demo`."""
+    """Build the link and the HuMAQ policy, run, print the summary; shared with `humaq demo`
+    (which adds run.json entries the companion cannot know: `record_extra`, the mission)."""
     try:
         policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
         opener = link_opener(cfg, url)
@@ -146,6 +148,7 @@ def run_once(
                 stop_requested=stop,
                 link_factory=opener,
                 connect_url=url,
+                record_extra=record_extra,
             )
     except (QTableError, PolicyStateError) as exc:
         print(f"humaq companion: Q-table file: {exc}", file=sys.stderr)

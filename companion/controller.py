@@ -19,7 +19,7 @@ from companion.config import CompanionConfig
 from companion.head import Head, SensorTimeout
 from companion.humaq.types import Decision, Observation, Policy, Sweep, UpdateRecord
 from companion.link import Link, LinkError, LinkLost
-from companion.record import RunRecord, load_policy, save_policy
+from companion.record import RunRecord, describe_policy, load_policy, save_policy
 from companion.sensors import Sensors
 from companion.vehicle import (
     GUIDED,
@@ -64,6 +64,8 @@ class RunSummary:
     sweep_s: list[float] = field(default_factory=list)
     decision_latency_s: list[float] = field(default_factory=list)  # wall: sense -> setpoint
     link: dict[str, Any] = field(default_factory=dict)
+    # autopilot messages in the tlog before the stop request was honoured (None: no stop)
+    stop_after_messages: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -94,15 +96,21 @@ class _Run:
         stop_requested: Callable[[], bool],
         link_factory: Callable[[], Link] | None,
         qtables_path: Path | None,
+        wall_clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.config = config
         self.policy = policy
         self.record = record
         self.on_update = on_update
         self.on_event = on_event or (lambda _text: None)
-        self.stop_requested = stop_requested
+        self._stop_source = stop_requested
         self.link_factory = link_factory
         self.qtables_path = qtables_path
+        self.wall_clock = wall_clock
+        # the stop point as a position in the log (see stop_requested), and what it counts
+        self.stop_after_messages: int | None = None
+        self._no_stop_at: int | None = None  # messages consumed at the last "no" answer
+        self._earlier_received = 0  # messages of links given up before the current one
         self.sensors = Sensors(config.sensors)
         self.vehicle = self._make_vehicle(link)
         self.head = Head(self.vehicle, config.head)
@@ -121,6 +129,7 @@ class _Run:
             link,
             self.config,
             self.sensors,
+            wall_clock=self.wall_clock,
             on_statustext=lambda sev, text: self.on_event(f"vehicle: {text}"),
         )
 
@@ -277,6 +286,35 @@ class _Run:
         if self.stop_requested():
             raise StopRequested("stop requested (SIGINT/SIGTERM)")
 
+    def messages_consumed(self) -> int:
+        """Autopilot messages in the tlog before the controller's current point: those of
+        earlier links, and those of this link handed out (not the ones still queued)."""
+        link = self.vehicle.link
+        return self._earlier_received + link.counters.received - link.queued
+
+    def stop_requested(self) -> bool:
+        """The caller's stop request, honoured only where replay can place it again.
+
+        Replay reproduces the stop by answering yes once `stop_after_messages` messages
+        have been delivered, so a yes must come at the first poll after a message: a request
+        seen while nothing was consumed since the last "no" (the simulator ticked, or SIGINT
+        arrived, between two polls) waits for the next message. Once yes, always yes."""
+        if self.stop_after_messages is not None:
+            return True
+        consumed = self.messages_consumed()
+        if not self._stop_source() or consumed == self._no_stop_at:
+            self._no_stop_at = consumed
+            return False
+        self.stop_after_messages = consumed
+        return True
+
+    def stop_seen(self) -> bool:
+        """Whether a stop was asked for, now or already (no waiting for a message: for the
+        link-down paths, where replay cannot follow anyway)."""
+        if self.stop_after_messages is None and self._stop_source():
+            self.stop_after_messages = self.messages_consumed()
+        return self.stop_after_messages is not None
+
     # -- ending -----------------------------------------------------------------------------
 
     def save_tables(self) -> None:
@@ -293,7 +331,7 @@ class _Run:
             return False
         delay = rc.backoff_initial_s
         for attempt in range(1, rc.attempts + 1):
-            if self.stop_requested():
+            if self.stop_seen():
                 return False  # Ctrl-C also stops a local simulator: do not wait for it
             self.on_event(f"link lost: reconnect attempt {attempt}/{rc.attempts} in {delay:g} s")
             time.sleep(delay)  # wall: the link is down, there is no vehicle time
@@ -305,6 +343,7 @@ class _Run:
                 continue
             if self.record is not None:
                 link.recorder = self.record.tlog
+            self._earlier_received += self.vehicle.link.counters.received
             self.vehicle = self._make_vehicle(link)
             self.head = Head(self.vehicle, self.config.head)
             try:
@@ -345,6 +384,8 @@ def run_mission(
     stop_requested: Callable[[], bool] | None = None,
     link_factory: Callable[[], Link] | None = None,
     connect_url: str = "",
+    record_extra: dict[str, Any] | None = None,
+    wall_clock: Callable[[], float] = time.monotonic,
 ) -> RunSummary:
     """One run of `policy` on the vehicle behind `link`; never raises for a vehicle problem.
 
@@ -352,7 +393,9 @@ def run_mission(
     seeded table; damaged -> QTableError raised before anything is commanded) and saved at
     the end and every `run.save_every_updates`; None leaves every user file untouched
     (replay). `run_dir`: where the run record goes (None: no record). `link_factory` reopens
-    the link after a loss (reconnect policy in [link.reconnect]).
+    the link after a loss (reconnect policy in [link.reconnect]). `record_extra`: more
+    run.json entries from the caller (the mission it ran). `wall_clock`: every Vehicle's
+    wall clock (heartbeat rate, link-loss timer, stall watchdog); replay passes a still one.
     """
     wall_start = time.perf_counter()
     qpath = Path(qtables_path) if qtables_path is not None else None
@@ -364,7 +407,12 @@ def run_mission(
             config,
             seed=config.run.seed,
             connect_url=connect_url,
-            extra={"qtables_path": str(qpath) if qpath else None, "qtables_start": loaded},
+            extra={
+                "qtables_path": str(qpath) if qpath else None,
+                "qtables_start": loaded,
+                "policy": describe_policy(policy),  # after loading: the run's starting state
+                **(record_extra or {}),
+            },
         )
         save_policy(policy, record.qtables_initial, {"seed": config.run.seed})
         if link.recorder is None:
@@ -379,6 +427,7 @@ def run_mission(
         stop_requested=stop_requested or (lambda: False),
         link_factory=link_factory,
         qtables_path=qpath,
+        wall_clock=wall_clock,
     )
     reason, detail = ERROR, ""
     try:
@@ -400,7 +449,7 @@ def run_mission(
                 if run.reconnect():
                     run.on_event("reconnected: resuming")
                     continue
-                reason = INTERRUPTED if run.stop_requested() else LINK_LOST
+                reason = INTERRUPTED if run.stop_seen() else LINK_LOST
                 detail = str(exc)
                 break
     except _Done:
@@ -442,6 +491,7 @@ def run_mission(
             sweep_s=run.sweep_s,
             decision_latency_s=run.latency_s,
             link=asdict(v.link.counters),
+            stop_after_messages=run.stop_after_messages,
         )
         if record is not None:
             record.close(summary.to_json())

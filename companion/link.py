@@ -202,6 +202,12 @@ class Link(ABC):
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def queued(self) -> int:
+        """Accepted messages (counted in `counters.received`, already in the tlog) that
+        `recv` has not handed out yet: where the caller stands in the log is the difference."""
+        return len(self._pending)
+
     def __enter__(self) -> Link:
         return self
 

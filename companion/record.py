@@ -18,10 +18,12 @@ import numpy as np
 
 from companion.config import CompanionConfig, dump_toml
 from companion.humaq import qtables
+from companion.humaq.learner import HuMAQ
 from companion.humaq.types import Observation, Policy, UpdateRecord
 from companion.tlog import TlogWriter
 
 RUN_RECORD_VERSION = 1
+POLICY_KIND_HUMAQ = "humaq"  # run.json policy.kind of the core's policy (replay rebuilds it)
 
 
 def _json_default(value: Any) -> Any:
@@ -59,6 +61,22 @@ def load_policy(policy: Policy, path: Path | None) -> str:
         hint = f" (previous version: {backup})" if backup.exists() else ""
         raise type(exc)(f"{path}: {exc}{hint}") from None
     return "loaded"
+
+
+def describe_policy(policy: Policy) -> dict[str, Any]:
+    """run.json's "policy": what replay needs to rebuild `policy` as it stands now.
+
+    A campaign carries one policy through sets A-E, so neither its core configuration (a
+    method's arbiter override) nor its generator (advanced by earlier sets' exploration) can
+    be re-derived from config.toml and the seed; both are recorded. Other policies (the
+    campaign's baselines) are named only."""
+    if isinstance(policy, HuMAQ):
+        return {
+            "kind": POLICY_KIND_HUMAQ,
+            "humaq": policy.config.to_dict(),
+            "rng_state": policy.rng.bit_generator.state,
+        }
+    return {"kind": type(policy).__name__}
 
 
 def save_policy(policy: Policy, path: Path, meta: dict[str, Any]) -> None:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from companion import cli as companion_cli
 from companion.config import ConfigError, load_config, with_overrides
+from mission.runner import mission_ref
 from sitl.missions import MissionError, load_mission
 
 LISTENING = re.compile(r"^humaq-sitl listening (tcp:\S+:\d+) ")
@@ -134,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         return companion_cli.run_once(
             cfg, sitl.url, qtables, run_dir, json_out=args.json,
             print_fn=lambda line: print(line, flush=True),
+            record_extra={"mission": mission_ref(mission)},
         )  # fmt: skip
     finally:
         sitl.stop()

@@ -198,7 +198,11 @@ def replay_path(
             policy = RecordingPolicy(inner, link)
             result.initial_tables = policy.inner.tables()
             result.summary = run_mission(
-                link, inputs.config, policy, stop_requested=_recorded_stop(inputs, link, result)
+                link,
+                inputs.config,
+                policy,
+                stop_requested=_recorded_stop(inputs, link, result),
+                wall_clock=_still_clock,
             )
             result.steps = policy.steps
             result.final_tables = policy.inner.tables()
@@ -249,6 +253,13 @@ def _gc_paused() -> Iterator[None]:
     finally:
         if was_enabled:
             gc.enable()
+
+
+def _still_clock() -> float:
+    """The replayed Vehicle's wall clock: it never moves. Wall time only drives the
+    heartbeat rate, the link-loss timer and the stall watchdog, none of which the recorded
+    decisions depend on; a replay paused on a loaded machine must not trip the watchdog."""
+    return 0.0
 
 
 def _recorded_stop(inputs: RunInputs, link: ReplayLink, result: ReplayResult) -> Callable[[], bool]:

@@ -23,6 +23,7 @@ from sitl.missions import Mission, load_mission
 from sitl.virtual import VirtualSitl
 
 TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
+EMBEDDED_SUFFIX = "(embedded)"  # how sitl.missions marks an embedded mission's source
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,15 @@ def read_results(path: Path) -> list[RunResult]:
         except ValueError as exc:
             raise ValueError(f"{path}:{n}: {exc}") from exc
     return results
+
+
+def mission_ref(mission: Mission) -> str:
+    """How run.json names the mission for `load_mission` (replay's plots): the embedded
+    name, or the file's absolute path (a run directory is read from anywhere)."""
+    if mission.source.endswith(EMBEDDED_SUFFIX):
+        return mission.source.removesuffix(EMBEDDED_SUFFIX).strip().removesuffix(".toml")
+    path = Path(mission.source)
+    return str(path.resolve()) if path.is_file() else mission.name
 
 
 def companion_config_for(
@@ -138,6 +148,7 @@ def run_once(
             run_dir,
             stop_requested=lambda: sim.time_s >= time_limit,
             connect_url=f"virtual:{m.name}?seed={sim_seed}",
+            record_extra={"mission": mission_ref(m)},
         )
     finally:
         link.close()

@@ -27,6 +27,9 @@ def test_demo_runs_and_a_second_demo_continues_learning(tmp_path):
     assert sum(1 for line in lines if "| #" in line) == summary["updates"]  # one line each
     assert any(line.startswith("run ended:") and "run record:" in line for line in lines)
     assert Path(summary["run_dir"], "mavlink.tlog").stat().st_size > 0
+    run_json = json.loads(Path(summary["run_dir"], "run.json").read_text())
+    assert run_json["mission"] == "indoor"  # replay --plot draws it without --mission
+    assert run_json["policy"]["kind"] == "humaq"
     assert (tmp_path / "qtables.npz").exists()
 
     second = demo(tmp_path)

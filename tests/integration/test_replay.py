@@ -270,6 +270,11 @@ def test_campaign_set_b_replays_after_set_a(tmp_path):
             link.close()
     set_a = replay_path(tmp_path / "A", verify=True)
     assert set_a.mismatches == []
+    # a record from before run.json held the policy's generator state
+    run_json = tmp_path / "B" / "run.json"
+    old_style = json.loads(run_json.read_text())
+    del old_style["policy"]
+    run_json.write_text(json.dumps(old_style))
     alone = replay_path(tmp_path / "B", verify=True)
     assert alone.mismatches  # set A's exploration moved the generator on
     chained = replay_path(tmp_path / "B", verify=True, rng_state=set_a.rng_state_end)
@@ -277,3 +282,85 @@ def test_campaign_set_b_replays_after_set_a(tmp_path):
     proc = _cli(str(tmp_path / "B"), "--after", str(tmp_path / "A"), "--verify", "--json")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.strip().splitlines()[-1])["mismatches"] == 0
+
+
+# -- what the run record says about campaign runs: policy, mission, stop point ------------
+
+
+def _campaign_sets(tmp_path: Path, sets: int, runner: dict | None = None) -> list:
+    """Sets A.. of one campaign trial in this process: one policy carried from set to set
+    through mission.runner.run_once, as mission.campaign.run_trial does."""
+    from mission.campaign import default_settings
+    from mission.methods import build_policy
+    from mission.runner import run_once
+
+    settings = default_settings()
+    policy = build_policy("humaq", settings["methods"]["humaq"], SEED)
+    runner = {**settings["runner"], "companion": {"run": {"max_updates": 3}}, **(runner or {})}
+    return [
+        run_once(
+            mission=MISSION,
+            method="humaq",
+            policy=policy,
+            run_index=s,
+            sim_seed=SEED + s,
+            policy_seed=SEED,
+            run_dir=tmp_path / f"set-{'ABCDE'[s]}",
+            settings=runner,
+        )
+        for s in range(sets)
+    ]
+
+
+def test_campaign_set_b_replays_on_its_own(tmp_path):
+    """run.json holds the carried policy's configuration and generator state at the start of
+    the set: set B is reproduced without replaying set A first."""
+    set_a, set_b = _campaign_sets(tmp_path, 2)
+    recorded = json.loads(Path(set_b.run_dir, "run.json").read_text())["policy"]
+    assert recorded["kind"] == "humaq" and recorded["humaq"]["arbiter"]["name"] == "priority"
+    first = json.loads(Path(set_a.run_dir, "run.json").read_text())["policy"]
+    assert recorded["rng_state"] != first["rng_state"]  # set A's exploration moved it on
+    result = replay_path(set_b.run_dir, verify=True)
+    assert result.mismatches == [] and result.tables_identical is True
+    assert result.updates == set_b.updates >= 1
+    assert result.commands_compared > 0
+    proc = _cli(set_b.run_dir, "--verify", "--json", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["mismatches"] == 0
+
+
+def test_campaign_run_names_its_mission_for_the_plots(tmp_path):
+    """`humaq replay --plot` draws the lamp and obstacles of the mission run.json names."""
+    from mission.replay_cli import _mission
+
+    (run,) = _campaign_sets(tmp_path, 1)
+    run_dir = Path(run.run_dir)
+    assert json.loads((run_dir / "run.json").read_text())["mission"] == MISSION
+    assert _mission(None, run_dir) == load_mission(MISSION)
+    proc = _cli(str(run_dir), "--quiet", "--plot", str(tmp_path / "named"))
+    assert proc.returncode == 0, proc.stderr
+    run_json = json.loads((run_dir / "run.json").read_text())
+    del run_json["mission"]
+    (run_dir / "run.json").write_text(json.dumps(run_json))
+    proc = _cli(str(run_dir), "--quiet", "--plot", str(tmp_path / "unnamed"))
+    assert proc.returncode == 0, proc.stderr
+    drawn = (tmp_path / "named" / "trajectory.png").read_bytes()
+    assert drawn[:8] == b"\x89PNG\r\n\x1a\n"
+    assert drawn != (tmp_path / "unnamed" / "trajectory.png").read_bytes()
+
+
+def test_time_limited_run_replays_to_its_stop(tmp_path):
+    """A run the campaign's time limit stopped records where (stop_after_messages); replay
+    stops at the same point and reproduces every command."""
+    (run,) = _campaign_sets(
+        tmp_path, 1, {"max_sim_time_s": 40.0, "companion": {"run": {"max_updates": 0}}}
+    )
+    assert run.end_reason == "time_limit", run
+    summary = json.loads(Path(run.run_dir, "run.json").read_text())["summary"]
+    assert summary["end_reason"] == "interrupted"
+    assert isinstance(summary["stop_after_messages"], int) and summary["stop_after_messages"] > 0
+    result = replay_path(run.run_dir, verify=True)
+    assert result.summary.end_reason == "interrupted"
+    assert result.mismatches == [] and result.tables_identical is True
+    assert result.updates == run.updates
+    assert not any("does not say when" in note for note in result.notes)
