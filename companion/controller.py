@@ -64,6 +64,8 @@ class RunSummary:
     sweep_s: list[float] = field(default_factory=list)
     decision_latency_s: list[float] = field(default_factory=list)  # wall: sense -> setpoint
     link: dict[str, Any] = field(default_factory=dict)
+    # values the vehicle and sensor layers refused (implausible, out of range, other names)
+    rejected: dict[str, int] = field(default_factory=dict)
     # autopilot messages in the tlog before the stop request was honoured (None: no stop)
     stop_after_messages: int | None = None
 
@@ -111,6 +113,10 @@ class _Run:
         self.stop_after_messages: int | None = None
         self._no_stop_at: int | None = None  # messages consumed at the last "no" answer
         self._earlier_received = 0  # messages of links given up before the current one
+        # run.json "link_losses": each link's end and each failed reopen, in order, so that
+        # replay can end its link where this one ended and reopen as often (see note_link_end)
+        self.link_losses: list[dict[str, Any]] = []
+        self._ended_link: Link | None = None
         self.sensors = Sensors(config.sensors)
         self.vehicle = self._make_vehicle(link)
         self.head = Head(self.vehicle, config.head)
@@ -308,6 +314,20 @@ class _Run:
         self.stop_after_messages = consumed
         return True
 
+    def note_link_end(self) -> None:
+        """The current link is gone: record where the controller stood in the log
+        (`after_messages`) and how many of its messages were queued but never handed out
+        (`skipped`, in the tlog after that point)."""
+        link = self.vehicle.link
+        if link is not self._ended_link:  # once per link
+            self._ended_link = link
+            self._note_loss({"after_messages": self.messages_consumed(), "skipped": link.queued})
+
+    def _note_loss(self, entry: dict[str, Any]) -> None:
+        self.link_losses.append(entry)
+        if self.record is not None:
+            self.record.set_entry("link_losses", self.link_losses)
+
     def stop_seen(self) -> bool:
         """Whether a stop was asked for, now or already (no waiting for a message: for the
         link-down paths, where replay cannot follow anyway)."""
@@ -339,6 +359,7 @@ class _Run:
                 link = self.link_factory()
             except LinkError as exc:
                 self.on_event(f"reconnect failed: {exc}")
+                self._note_loss({"open_failed": True})
                 delay = min(delay * 2, rc.backoff_max_s)
                 continue
             if self.record is not None:
@@ -350,6 +371,7 @@ class _Run:
                 self.vehicle.connect()
             except (VehicleError, LinkError) as exc:  # LinkLost: the link dropped again
                 self.on_event(f"reconnect failed: {exc}")
+                self.note_link_end()
                 link.close()
                 delay = min(delay * 2, rc.backoff_max_s)
                 continue
@@ -444,6 +466,7 @@ def run_mission(
                 reason = run.loop()
                 break
             except LinkLost as exc:
+                run.note_link_end()
                 run.vehicle.release()
                 run.save_tables()
                 if run.reconnect():
@@ -463,6 +486,7 @@ def run_mission(
     except KeyboardInterrupt:
         reason, detail = INTERRUPTED, "KeyboardInterrupt"
     except LinkLost as exc:
+        run.note_link_end()
         reason, detail = LINK_LOST, str(exc)
     except (VehicleError, SensorTimeout, CommandFailed, LinkError) as exc:
         reason, detail = ERROR, f"{type(exc).__name__}: {exc}"
@@ -492,6 +516,12 @@ def run_mission(
             decision_latency_s=run.latency_s,
             link=asdict(v.link.counters),
             stop_after_messages=run.stop_after_messages,
+            rejected={
+                "telemetry": v.telemetry_rejected,
+                "battery": run.sensors.battery.rejected,
+                "light": getattr(run.sensors.light, "rejected", 0),
+                "light_other_names": getattr(run.sensors.light, "other_names", 0),
+            },
         )
         if record is not None:
             record.close(summary.to_json())

@@ -143,6 +143,7 @@ class NamedValueFloatLight(LightSource):
         self.config = config
         self._latest: Sample | None = None
         self.rejected = 0
+        self.other_names = 0  # NAMED_VALUE_FLOATs of other names (other scripts): ignored
 
     def on_message(self, msg: Any) -> None:
         if msg.get_type() != "NAMED_VALUE_FLOAT":
@@ -151,6 +152,7 @@ class NamedValueFloatLight(LightSource):
         if isinstance(name, bytes):
             name = name.decode("ascii", "replace")
         if name.rstrip("\x00") != self.config.name:
+            self.other_names += 1
             return
         value = float(msg.value)
         if not math.isfinite(value) or not 0.0 <= value <= self.config.max_value:
