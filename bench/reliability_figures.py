@@ -103,7 +103,8 @@ def fuzzing(frames: int) -> dict[str, Any]:
           f"{r.sweep_errors} sweeps ended by a clear sensor/command error")  # fmt: skip
     _line(f"  counted: bad frames {c['bad_frames']}, other systems {c['foreign_ignored']}, "
           f"unknown ids {c['unknown_ignored']}, implausible telemetry "
-          f"{c['telemetry_rejected']}, light values {c['light_rejected']}, battery values "
+          f"{c['telemetry_rejected']}, light values {c['light_rejected']}, other "
+          f"NAMED_VALUE_FLOAT names {c['light_other_names']}, battery values "
           f"{c['battery_rejected']}")  # fmt: skip
     for p in r.invalid_values[:10]:
         _line(f"      ! {p}")

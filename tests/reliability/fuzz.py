@@ -395,6 +395,7 @@ def run_fuzz(n_frames: int = 100_000, seed: int = 0, wall_limit_s: float = 180.0
     counters.update(
         battery_rejected=sensors.battery.rejected,
         light_rejected=getattr(sensors.light, "rejected", 0),
+        light_other_names=getattr(sensors.light, "other_names", 0),
         telemetry_rejected=vehicle.telemetry_rejected if vehicle is not None else 0,
     )
     return FuzzResult(

@@ -29,6 +29,7 @@ def test_fuzzed_telemetry_never_crashes_hangs_or_reaches_learning() -> None:
     # the garbage was seen and counted by the layer that stops it
     assert c["bad_frames"] > 0 and c["foreign_ignored"] > 0 and c["unknown_ignored"] > 0
     assert c["light_rejected"] > 0 and c["battery_rejected"] > 0 and c["telemetry_rejected"] > 0
+    assert c["light_other_names"] > 0  # unknown NAMED_VALUE_FLOAT names: ignored and counted
 
 
 def _vehicle(tcp_peer) -> tuple[Vehicle, object]:
