@@ -148,6 +148,11 @@ class RunRecord:
         self._updates.flush()
         self.tlog.flush()
 
+    def set_entry(self, key: str, value: Any) -> None:
+        """Set a run.json entry during the run, written at once (it survives a crash)."""
+        self.run_json[key] = value
+        self._write_run_json()
+
     def close(self, summary: dict[str, Any]) -> None:
         self.run_json["end_wall_time"] = time.time()
         self.run_json["end_reason"] = summary.get("end_reason")
