@@ -2,8 +2,8 @@
 
 The companion's Link splits its received bytes into frames by magic and length and decodes
 each whole unsigned frame here (CRC checked); anything else goes through pymavlink's parser.
-mission/tlog_decode.py holds the same decoder for reading logs in bulk (mission may import
-this module; companion never imports mission).
+mission/tlog_reader.py uses the same decoder for reading logs in bulk (mission may import
+companion; companion never imports mission).
 
 `decode()` re-derives, on every call, facts that never change for a message type: whether it
 has array fields, where each field sits in the unpacked tuple, which fields are strings. Here

@@ -9,7 +9,7 @@ Why not `mavutil.mavlink_connection(tlog).recv_msg()`: it feeds the parser a few
 time and runs the connection's per-message bookkeeping, which is most of its cost. Here the file
 is mapped once, each frame is located from its length byte, its CRC checked with pymavlink's
 x25crc (fastcrc) and its payload turned into pymavlink's message object by a per-type cached
-plan (`mission.tlog_decode`, equal to `MAVLink.decode()`). Frames whose ids the consumer filters
+plan (`companion.mavframe`, equal to `MAVLink.decode()`). Frames whose ids the consumer filters
 out are CRC-checked but never decoded.
 
 Damage (a field log cut off by a power loss, a flipped byte on a flaky SD card) does not stop
@@ -30,7 +30,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.replay_settings import ReaderSettings, load_settings
-from mission.tlog_decode import FastDecoder
+from companion.mavframe import FastDecoder
 
 TIMESTAMP_LEN = 8
 _TIMESTAMP = struct.Struct(">Q")

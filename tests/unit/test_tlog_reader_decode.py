@@ -8,7 +8,7 @@ import random
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.tlog_decode import FastDecoder
+from companion.mavframe import FastDecoder
 
 
 def _frame(msg_id: int, payload: bytes, *, v2: bool, seq: int = 7) -> bytes:
