@@ -9,6 +9,7 @@ the success rate beside each mean says how many did.
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -212,9 +213,9 @@ def _targets_section(checks: Sequence[TargetCheck]) -> list[str]:
     return [*lines, ""]
 
 
-def _shortfalls(cells: Sequence[Cell]) -> list[str]:
+def _shortfalls(cells: Sequence[Cell], checks: Sequence[TargetCheck] = ()) -> list[str]:
     """Plain statements of where a method or environment does not show learning."""
-    notes = []
+    notes = [f"- target not met — {c.name}: {c.detail}." for c in checks if c.met is False]
     for c in cells:
         first, last = c.sets[0], c.sets[-1]
         if last.success < 1.0:
@@ -262,7 +263,7 @@ def render_report(
     lines += _updates_section(cells)
     lines += _q_section(cells)
     lines += _convergence_section(cells)
-    lines += _shortfalls(cells)
+    lines += _shortfalls(cells, checks)
     lines += ["## Settings", "", *settings_lines, ""]
     if plots:
         lines += ["## Plots", ""]
@@ -271,31 +272,40 @@ def render_report(
     return "\n".join(lines)
 
 
-def _settings_lines(settings: dict[str, Any], methods: Sequence[str]) -> list[str]:
+def _used_settings(out_dir: Path) -> dict[tuple[str, str], dict[str, Any]]:
+    """(mission dir, method) -> the [methods.NAME] settings the runs really used, read from
+    the trial records (the settings file may have changed since)."""
+    used = {}
+    for trial in sorted(Path(out_dir).glob("*/*/trial-*/trial.json")):
+        key = (trial.parents[2].name, trial.parents[1].name)
+        if key not in used:
+            used[key] = json.loads(trial.read_text())["spec"]["method_settings"]
+    return used
+
+
+def _settings_lines(out_dir: Path) -> list[str]:
     """Which settings are the learning core's defaults and which the campaign changed."""
     from companion.humaq.config import default_config_dict
 
     core = default_config_dict()
     lr, ex = core["learning"], core["exploration"]
     lines = [
-        "Learning core defaults (companion/humaq/defaults.toml, the core engineer's): "
+        "Learning core defaults now (companion/humaq/defaults.toml, the core engineer's): "
         f"gamma {lr['gamma']}, beta {lr['beta_initial']}/(1 + {lr['beta_decay']}·n) ≥ "
-        f"{lr['beta_min']}, initial Q ~ U[{lr['init_low']}, {lr['init_high']}), "
-        f"{ex['strategy']} epsilon {ex['epsilon_initial']} × {ex['epsilon_decay']}^run ≥ "
-        f"{ex['epsilon_min']}, weights {core['weights']}.",
+        f"{lr['beta_min']}, initial Q ~ U[{lr['init_low']}, {lr['init_high']}), exploration "
+        f"{ex['strategy']} (epsilon {ex['epsilon_initial']} × {ex['epsilon_decay']}^run ≥ "
+        f"{ex['epsilon_min']}; temperature {ex['temperature_initial']} × "
+        f"{ex['temperature_decay']}^run ≥ {ex['temperature_min']}), weights {core['weights']}.",
         "",
-        "Campaign overrides of those defaults for every method (mission/defaults.toml [core]): "
-        f"{settings.get('core') or 'none'}.",
-        "",
-        "Per method (mission/defaults.toml [methods.NAME]; its `humaq` overrides go on top):",
+        "What each mission × method's runs used on top of the core defaults (from the trial "
+        "records: the campaign's [core] overrides merged with [methods.NAME]):",
         "",
     ]
-    for name in methods:
-        m = settings["methods"].get(name, {})
+    for (mission, method), m in _used_settings(out_dir).items():
         over = m.get("humaq") or {}
         own = {k: v for k, v in m.items() if k not in ("humaq", "carry_over")}
         lines.append(
-            f"- `{name}`: carry_over={m.get('carry_over')}; core overrides "
+            f"- {mission} / `{method}`: carry_over={m.get('carry_over')}; core overrides "
             f"{over if over else 'none'}; own parameters {own if own else 'none'}"
         )
     return lines
@@ -314,8 +324,7 @@ def build_report(
     checks = check_learning_targets(cells, settings["targets"])
     write_csvs(cells, out_dir)
     figures = all_plots(cells, out_dir) if plots else []
-    methods = sorted({c.method for c in cells}, key=lambda m: order.get(m, 99))
-    text = render_report(cells, checks, _settings_lines(settings, methods), figures, out_dir)
+    text = render_report(cells, checks, _settings_lines(out_dir), figures, out_dir)
     path = out_dir / "report.md"
     path.write_text(text, encoding="utf-8")
     return path
