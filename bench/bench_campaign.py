@@ -4,32 +4,47 @@
     .venv/bin/python bench/bench_campaign.py --campaign DIR  # learning figures from a campaign
     .venv/bin/python bench/bench_campaign.py --trials 20     # the full learning target run
 
-Throughput: the same batch of runs (seeded, capped at --updates updates each) once with one
-worker process and once with two, side by side in this one process tree; printed as simulated
-seconds per wall second per worker and the speed-up. Learning: HuMAQ's mean updates at set A
-and set E and `fresh` at set E, with 95% t-intervals, against the targets in
-mission/defaults.toml [targets]. Every number printed is measured here; nothing is asserted.
+Throughput: the same batch of runs (seeded, capped at --updates updates each) once in a pool
+of one worker process and once in a pool of two (warmed up, as in a long campaign), side by
+side in this one process tree; printed as simulated seconds per wall second per worker and
+the speed-up. It is only as good as the machine is idle: the load average is printed too.
+Learning: HuMAQ's mean updates at set A and set E and `fresh` at set E, with 95%
+t-intervals, against the targets in mission/defaults.toml [targets]. Every number printed
+is measured here; nothing is asserted.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import importlib
+import os
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 from mission.campaign import (
     CampaignPlan,
     default_settings,
     load_campaign_results,
+    run_and_keep_trial,
     run_campaign,
 )
 from mission.metrics import intervals_apart, mean_interval
 
 
+def _warm(_: int) -> None:
+    importlib.import_module("mission.runner")
+
+
 def throughput(workers: int, runs: int, updates: int, out: Path) -> tuple[float, float, float]:
-    """(simulated s, wall s, sim s per wall s per worker) for `runs` one-set trials."""
+    """(simulated s, wall s, sim s per wall s per worker) for `runs` one-set trials.
+
+    Both cases run in a pool of `workers` spawned processes that have already imported the
+    simulator and companion (a long campaign pays that start-up once per worker, not per run),
+    so the figure is the steady state a campaign sees."""
     settings = default_settings()
     settings["runner"]["companion"] = {"run": {"max_updates": updates}}
     plan = CampaignPlan(
@@ -42,9 +57,13 @@ def throughput(workers: int, runs: int, updates: int, out: Path) -> tuple[float,
         workers=workers,
         settings=settings,
     )
-    t0 = time.perf_counter()
-    results = run_campaign(plan, progress=False)
-    wall = time.perf_counter() - t0
+    plan.validate()
+    specs = plan.specs()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        list(pool.map(_warm, range(workers)))  # every worker imports the stack first
+        t0 = time.perf_counter()
+        results = [r for _, trial in pool.map(run_and_keep_trial, specs) for r in trial]
+        wall = time.perf_counter() - t0
     sim = sum(r.sim_time_s for r in results)
     return sim, wall, sim / wall / workers
 
@@ -98,6 +117,7 @@ def main() -> None:
     p.add_argument("--skip-throughput", action="store_true")
     args = p.parse_args()
     settings = default_settings()
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory(prefix="bench_campaign_") as tmp:
         if not args.skip_throughput:
             rows = []
