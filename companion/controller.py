@@ -10,6 +10,7 @@ the vehicle is left stopped in HOLD if the companion still has it.
 from __future__ import annotations
 
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -99,6 +100,7 @@ class _Run:
         link_factory: Callable[[], Link] | None,
         qtables_path: Path | None,
         wall_clock: Callable[[], float] = time.monotonic,
+        wall_sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.config = config
         self.policy = policy
@@ -109,6 +111,7 @@ class _Run:
         self.link_factory = link_factory
         self.qtables_path = qtables_path
         self.wall_clock = wall_clock
+        self.wall_sleep = wall_sleep
         # the stop point as a position in the log (see stop_requested), and what it counts
         self.stop_after_messages: int | None = None
         self._no_stop_at: int | None = None  # messages consumed at the last "no" answer
@@ -314,14 +317,24 @@ class _Run:
         self.stop_after_messages = consumed
         return True
 
-    def note_link_end(self) -> None:
+    def note_link_end(self, exc: BaseException | None = None) -> None:
         """The current link is gone: record where the controller stood in the log
-        (`after_messages`) and how many of its messages were queued but never handed out
-        (`skipped`, in the tlog after that point)."""
+        (`after_messages`), how many of its messages were queued but never handed out
+        (`skipped`, in the tlog after that point), and whether a command's send found it
+        gone (`on_send`: that send is not in the log, replay must fail it too; a HEARTBEAT's
+        does not count, replay sends those on no clock of the run's)."""
         link = self.vehicle.link
-        if link is not self._ended_link:  # once per link
-            self._ended_link = link
-            self._note_loss({"after_messages": self.messages_consumed(), "skipped": link.queued})
+        if link is self._ended_link:  # once per link
+            return
+        self._ended_link = link
+        tb = exc.__traceback__ if exc is not None else None
+        on_send = any(
+            f.f_code is Link.send.__code__ and _msg_type(f.f_locals.get("msg")) != "HEARTBEAT"
+            for f, _ in traceback.walk_tb(tb)
+        )
+        self._note_loss(
+            {"after_messages": self.messages_consumed(), "skipped": link.queued, "on_send": on_send}
+        )
 
     def _note_loss(self, entry: dict[str, Any]) -> None:
         self.link_losses.append(entry)
@@ -354,7 +367,7 @@ class _Run:
             if self.stop_seen():
                 return False  # Ctrl-C also stops a local simulator: do not wait for it
             self.on_event(f"link lost: reconnect attempt {attempt}/{rc.attempts} in {delay:g} s")
-            time.sleep(delay)  # wall: the link is down, there is no vehicle time
+            self.wall_sleep(delay)  # wall: the link is down, there is no vehicle time
             try:
                 link = self.link_factory()
             except LinkError as exc:
@@ -371,7 +384,7 @@ class _Run:
                 self.vehicle.connect()
             except (VehicleError, LinkError) as exc:  # LinkLost: the link dropped again
                 self.on_event(f"reconnect failed: {exc}")
-                self.note_link_end()
+                self.note_link_end(exc)
                 link.close()
                 delay = min(delay * 2, rc.backoff_max_s)
                 continue
@@ -408,6 +421,7 @@ def run_mission(
     connect_url: str = "",
     record_extra: dict[str, Any] | None = None,
     wall_clock: Callable[[], float] = time.monotonic,
+    wall_sleep: Callable[[float], None] = time.sleep,
 ) -> RunSummary:
     """One run of `policy` on the vehicle behind `link`; never raises for a vehicle problem.
 
@@ -418,6 +432,7 @@ def run_mission(
     the link after a loss (reconnect policy in [link.reconnect]). `record_extra`: more
     run.json entries from the caller (the mission it ran). `wall_clock`: every Vehicle's
     wall clock (heartbeat rate, link-loss timer, stall watchdog); replay passes a still one.
+    `wall_sleep`: the reconnect backoff's sleep (replay: none).
     """
     wall_start = time.perf_counter()
     qpath = Path(qtables_path) if qtables_path is not None else None
@@ -450,6 +465,7 @@ def run_mission(
         link_factory=link_factory,
         qtables_path=qpath,
         wall_clock=wall_clock,
+        wall_sleep=wall_sleep,
     )
     reason, detail = ERROR, ""
     try:
@@ -466,7 +482,7 @@ def run_mission(
                 reason = run.loop()
                 break
             except LinkLost as exc:
-                run.note_link_end()
+                run.note_link_end(exc)
                 run.vehicle.release()
                 run.save_tables()
                 if run.reconnect():
@@ -486,7 +502,7 @@ def run_mission(
     except KeyboardInterrupt:
         reason, detail = INTERRUPTED, "KeyboardInterrupt"
     except LinkLost as exc:
-        run.note_link_end()
+        run.note_link_end(exc)
         reason, detail = LINK_LOST, str(exc)
     except (VehicleError, SensorTimeout, CommandFailed, LinkError) as exc:
         reason, detail = ERROR, f"{type(exc).__name__}: {exc}"
@@ -526,6 +542,12 @@ def run_mission(
         if record is not None:
             record.close(summary.to_json())
     return summary
+
+
+def _msg_type(msg: Any) -> str | None:
+    """A MAVLink message's type name, None for anything else."""
+    get_type = getattr(msg, "get_type", None)
+    return get_type() if callable(get_type) else None
 
 
 class _Done(Exception):

@@ -190,7 +190,8 @@ def replay_path(
     with _gc_paused():
         if inputs.can_rerun and tap.has_messages():
             assert inputs.config is not None
-            link = ReplayLink(tap.incoming, ident)
+            losses = inputs.run_json.get("link_losses") or []
+            link = ReplayLink(tap.incoming, ident, losses)
             recorded_policy = dict(inputs.run_json.get("policy") or {})
             if rng_state is not None:
                 recorded_policy["rng_state"] = rng_state
@@ -202,7 +203,9 @@ def replay_path(
                 inputs.config,
                 policy,
                 stop_requested=_recorded_stop(inputs, link, result),
+                link_factory=link.reopen if losses else None,
                 wall_clock=_still_clock,
+                wall_sleep=_no_sleep,
             )
             result.steps = policy.steps
             result.final_tables = policy.inner.tables()
@@ -260,6 +263,10 @@ def _still_clock() -> float:
     heartbeat rate, the link-loss timer and the stall watchdog, none of which the recorded
     decisions depend on; a replay paused on a loaded machine must not trip the watchdog."""
     return 0.0
+
+
+def _no_sleep(_seconds: float) -> None:
+    """The reconnect backoff in replay: the recorded link comes back at once."""
 
 
 def _recorded_stop(inputs: RunInputs, link: ReplayLink, result: ReplayResult) -> Callable[[], bool]:

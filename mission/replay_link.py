@@ -9,11 +9,13 @@ ended too if it was cut off.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import math
+from collections import deque
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from companion.link import Identity, Link, LinkLost, MAVLinkMessage
+from companion.link import Identity, Link, LinkError, LinkLost, MAVLinkMessage
 from mission.replay_verify import NOT_COMPARED
 
 
@@ -33,16 +35,25 @@ class ReplayLink(Link):
     """A Link over recorded incoming messages; see the module docstring."""
 
     def __init__(
-        self, incoming: Iterable[MAVLinkMessage], identity: Identity | None = None
+        self,
+        incoming: Iterable[MAVLinkMessage],
+        identity: Identity | None = None,
+        link_losses: Sequence[dict[str, Any]] = (),
     ) -> None:
+        """`link_losses`: run.json's record of where the recorded links ended and which
+        reopens failed, in order; the replay ends and reopens its link at the same points."""
         super().__init__(identity)
         self._incoming = iter(incoming)
-        self.delivered = 0
+        self.delivered = 0  # position in the log (messages handed out or skipped)
         self.sent: list[SentMessage] = []
         self.commands_sent = 0  # sent messages other than the (wall-clock) HEARTBEAT
+        self._losses = deque(link_losses)
+        self._down = False
+        self.reopened = 0
 
     def recv(self, timeout_s: float) -> MAVLinkMessage | None:
         """The next recorded message; the wait is irrelevant (the log is all there)."""
+        self._check_loss(on_send=False)
         msg = next(self._incoming, None)
         if msg is None:
             raise ReplayEnded(f"end of the recorded log after {self.delivered} messages")
@@ -50,8 +61,27 @@ class ReplayLink(Link):
         self.counters.received += 1
         return msg
 
+    def _check_loss(self, *, on_send: bool) -> None:
+        """Raise LinkLost where the recorded link was found gone: at a receive once the
+        recorded position is reached, or at the send that found it (run.json `on_send`)."""
+        if self._down:
+            raise LinkLost("replay: the recorded link is down")
+        if not self._losses or self.delivered < self._losses[0].get("after_messages", math.inf):
+            return
+        if on_send and not self._losses[0].get("on_send"):
+            return  # the recorded sends at this point went out; the receive found the loss
+        end = self._losses.popleft()
+        # queued by the recorded link but never handed out: in the log, not to be delivered
+        for _ in range(int(end.get("skipped", 0))):
+            if next(self._incoming, None) is None:
+                break
+            self.delivered += 1
+        self._down = True
+        raise LinkLost(f"replay: the recorded link was lost after {end['after_messages']} messages")
+
     def send(self, msg: MAVLinkMessage) -> None:
         """Encode like a live link (sequence numbers, signing) and keep the message."""
+        self._check_loss(on_send=True)
         super().send(msg)
         self.sent.append(SentMessage(msg, self.delivered))
         if msg.get_type() not in NOT_COMPARED:
@@ -68,6 +98,20 @@ class ReplayLink(Link):
 
     def _close(self) -> None:
         pass
+
+    def reopen(self) -> Link:
+        """The controller's link_factory for a run that reconnected: this same link (one
+        stream of recorded messages, one list of sent commands; counters carry on) comes back
+        up, or the reopen fails where the recorded one failed."""
+        if not self._down:
+            raise ReplayEnded("replay: the recorded run did not reconnect here")
+        if self._losses and self._losses[0].get("open_failed"):
+            self._losses.popleft()
+            raise LinkError("replay: the recorded reconnect attempt failed to open here")
+        self._down = False
+        self._closed = False
+        self.reopened += 1
+        return self
 
 
 def reopen_refused(*_args: Any, **_kwargs: Any) -> Link:

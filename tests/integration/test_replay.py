@@ -364,3 +364,40 @@ def test_time_limited_run_replays_to_its_stop(tmp_path):
     assert result.mismatches == [] and result.tables_identical is True
     assert result.updates == run.updates
     assert not any("does not say when" in note for note in result.notes)
+
+
+def test_reconnected_run_replays_across_the_link_loss(tmp_path):
+    """The link dies mid-run and the companion reconnects: run.json's link_losses say where,
+    and replay ends and reopens its link at the same points."""
+    mission = load_mission(MISSION)
+    cfg = with_overrides(
+        load_config(),
+        {"run": {"seed": SEED, "max_updates": 6},
+         "goal": {"light_threshold": mission.goal.light_threshold},
+         "watchdog": {"stall_timeout_s": 0.0},
+         "link": {"reconnect": {"backoff_initial_s": 0.01}}},
+    )  # fmt: skip
+    policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(SEED))
+    sim = VirtualSitl(mission, seed=SEED)
+    links = [VirtualLink(sim.connect())]
+
+    def reopen() -> VirtualLink:
+        links.append(VirtualLink(sim.connect()))
+        return links[-1]
+
+    def on_update(rec, obs) -> None:
+        if rec.index == 3 and len(links) == 1:
+            links[0]._transport.close()  # the link dies mid-run
+
+    try:
+        summary = run_mission(links[0], cfg, policy, tmp_path / "run", on_update=on_update,
+                              link_factory=reopen)  # fmt: skip
+    finally:
+        for link in links:
+            link.close()
+    assert summary.updates == 6 and len(links) == 2
+    losses = json.loads((tmp_path / "run" / "run.json").read_text())["link_losses"]
+    assert len(losses) == 1 and losses[0]["after_messages"] > 0
+    result = replay_path(tmp_path / "run", verify=True)
+    assert result.mismatches == [] and result.tables_identical is True
+    assert result.updates == 6
