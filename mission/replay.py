@@ -35,6 +35,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.config import CompanionConfig, load_config
 from companion.controller import RunSummary, run_mission
 from companion.link import Identity
+from companion.record import POLICY_KIND_HUMAQ
 from mission import replay_telemetry
 from mission.replay_inputs import ReplayError, RunInputs, resolve_inputs
 from mission.replay_link import ReplayLink
@@ -178,17 +179,21 @@ def replay_path(
     companion = (ident.sysid, ident.compid)
     autopilot = (ident.target_sysid, ident.target_compid)
 
+    # a campaign baseline's run names its policy (run.json "policy.kind"): not HuMAQ, which
+    # is the only policy replay can rebuild
+    kind = (inputs.run_json.get("policy") or {}).get("kind", POLICY_KIND_HUMAQ)
+    rerun = inputs.can_rerun and kind == POLICY_KIND_HUMAQ
     t0 = time.perf_counter()
     reader = TlogReader(
         inputs.tlog,
-        msg_ids=None if inputs.can_rerun else TELEMETRY_MSG_IDS,
+        msg_ids=None if rerun else TELEMETRY_MSG_IDS,
         settings=settings.reader,
     )
     tap = _LogTap(reader, TelemetryBuilder(_head(inputs.config), companion, autopilot), ident)
     result = ReplayResult(source=str(source), mode="telemetry")
     result.recorded_end_reason = inputs.run_json.get("end_reason")
     with _gc_paused():
-        if inputs.can_rerun and tap.has_messages():
+        if rerun and tap.has_messages():
             assert inputs.config is not None
             losses = inputs.run_json.get("link_losses") or []
             link = ReplayLink(tap.incoming, ident, losses)
@@ -227,6 +232,12 @@ def replay_path(
         result.notes.append(
             f"log damaged: {stats.skipped_bytes} bytes skipped in {len(stats.damage)} region(s)"
         )
+    if result.mode == "telemetry" and inputs.can_rerun and not rerun:
+        result.notes.append(
+            f"the run's policy is {kind}, not HuMAQ: telemetry and head sweeps only (replay "
+            "rebuilds only the HuMAQ policy)"
+        )
+        return result
     if result.mode == "telemetry":
         result.notes.append(
             "no configuration: telemetry and head sweeps only (give --config [--qtables] to "

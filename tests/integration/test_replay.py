@@ -401,3 +401,24 @@ def test_reconnected_run_replays_across_the_link_loss(tmp_path):
     result = replay_path(tmp_path / "run", verify=True)
     assert result.mismatches == [] and result.tables_identical is True
     assert result.updates == 6
+
+
+def test_baseline_run_gives_telemetry_and_says_why(tmp_path):
+    """A campaign baseline is not HuMAQ: run.json names it and replay, which rebuilds only
+    HuMAQ, gives the telemetry and head sweeps instead of failing on its tables."""
+    from mission.campaign import default_settings
+    from mission.methods import build_policy
+    from mission.runner import run_once
+
+    settings = default_settings()
+    run = run_once(
+        mission=MISSION, method="phototaxis",
+        policy=build_policy("phototaxis", settings["methods"]["phototaxis"], SEED),
+        run_index=0, sim_seed=SEED, policy_seed=SEED, run_dir=tmp_path / "run",
+        settings={**settings["runner"], "companion": {"run": {"max_updates": 2}}},
+    )  # fmt: skip
+    assert json.loads(Path(run.run_dir, "run.json").read_text())["policy"] == {"kind": "Phototaxis"}
+    result = replay_path(run.run_dir, verify=True)
+    assert result.mode == "telemetry" and result.updates == 0
+    assert len(result.telemetry.sweeps) >= run.updates
+    assert any("policy is Phototaxis" in note for note in result.notes), result.notes
