@@ -286,7 +286,7 @@ class Link(ABC):
         decode = _DECODER.decode
         out: list[Any] = []
         n = len(buf)
-        i = 0
+        i = fast_bytes = fast_count = 0
         while i < n:
             magic = buf[i]
             if magic in (_V2, _V1):
@@ -307,8 +307,8 @@ class Link(ABC):
                     except mavlink.MAVError:
                         msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
                     if msg is not None:
-                        mav.total_bytes_received += end - i
-                        mav.total_packets_received += 1
+                        fast_bytes += end - i
+                        fast_count += 1
                         out.append(msg)
                         i = end
                         continue
@@ -322,6 +322,9 @@ class Link(ABC):
             i = end
         if i < n:
             self._rx = buf[i:]
+        # pymavlink's own counters, as if it had parsed the fast frames too
+        mav.total_bytes_received += fast_bytes
+        mav.total_packets_received += fast_count
         return out
 
     def _count_bad(self, msg: Any) -> None:
