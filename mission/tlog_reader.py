@@ -29,8 +29,8 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.replay_settings import ReaderSettings, load_settings
 from companion.mavframe import FastDecoder
+from mission.replay_settings import ReaderSettings, load_settings
 
 TIMESTAMP_LEN = 8
 _TIMESTAMP = struct.Struct(">Q")
