@@ -157,6 +157,11 @@ class _Run:
         v.wait_ready()
         found = v.preflight()
         self.on_event("preflight ok: " + ", ".join(f"{k}={v:g}" for k, v in found.items()))
+        # Park the head where the first sweep starts before taking control: a servo conflict
+        # is refused before the rover is ours, and the first sweep needs no worst-case slew
+        # from an unknown position.
+        settled = self.head.move_to(0)
+        v.sleep(max(0.0, settled - (v.time_s or 0.0)))
         v.take_control()
         if self.control_time_s is None:
             self.control_time_s = v.time_s
