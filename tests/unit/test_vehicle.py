@@ -4,6 +4,7 @@ for the connect diagnostics, against scripted TCP peers on 127.0.0.1."""
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -23,6 +24,9 @@ from companion.vehicle import (
     heading_error_deg,
 )
 from sitl.virtual import VirtualSitl
+
+# wall-clock bound on waiting for a scripted peer's reader thread (never reached normally)
+PEER_CATCH_UP_S = 5.0
 
 FAST = {"watchdog": {"stall_timeout_s": 0.0}, "link": {"connect_timeout_s": 2.0}}
 
@@ -203,16 +207,34 @@ def test_reads_4_5_rangefinder_names_when_4_6_names_are_absent(tcp_peer):
     t = [0]
 
     def serve() -> None:
-        """Answer parameter reads like the 4.5 autopilot and keep the clock moving."""
-        t[0] += 50
-        peer.send(peer.mav.system_time_encode(0, t[0]))
+        """Answer parameter reads like the 4.5 autopilot, then move the vehicle clock on.
+
+        The clock moves only once the peer has seen every request sent so far, and the
+        answer goes out before the time step: the outcome does not depend on how fast the
+        peer's reader thread runs on a loaded machine."""
+        deadline = time.monotonic() + PEER_CATCH_UP_S
+        while len(peer.messages("PARAM_REQUEST_READ")) < sent[0]:
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.001)
         for req in peer.messages("PARAM_REQUEST_READ")[served[0] :]:
             served[0] += 1
             name = req.param_id
             if name in params:
                 peer.send(peer.mav.param_value_encode(name.encode(), params[name], 9, 1, 0))
+        t[0] += 50
+        peer.send(peer.mav.system_time_encode(0, t[0]))
 
     served = [0]
+    sent = [0]
+    original_send = link.send
+
+    def send(msg) -> None:
+        if msg.get_type() == "PARAM_REQUEST_READ":
+            sent[0] += 1
+        original_send(msg)
+
+    link.send = send
     original = link.recv
 
     def recv(timeout_s):
