@@ -64,7 +64,9 @@ def link_opener(cfg: CompanionConfig, url: str) -> Callable[[], Link]:
 
 
 def format_update(rec: UpdateRecord, obs: Observation) -> str:
-    """One readable line per update: the sweep that closed it, then the core's description."""
+    """One readable line per update: the sweep the decision was made on (time, heading,
+    battery, light and range per sector), then the core's description of the states, the
+    agents' proposals, the Modifier's rules and the rewards the next sweep gave."""
     s = obs.sweep
     light = " ".join(f"{x:4.0f}" for x in s.light)
     rng = " ".join(f"{x:3.0f}" for x in s.range_cm)

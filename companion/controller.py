@@ -228,7 +228,9 @@ class _Run:
         if self.record is not None:
             self.record.write_update(rec, obs, next_obs, act)
         if self.on_update is not None:
-            self.on_update(rec, next_obs)
+            # the observation the decision was made on: its sweep, heading and the states in
+            # `rec` belong together (the rewards in `rec` came from `next_obs`)
+            self.on_update(rec, obs)
         every = self.config.run.save_every_updates
         if every > 0 and self.updates % every == 0:
             self.save_tables()
