@@ -130,7 +130,8 @@ def compare_case(old: Path, new: Path) -> list[str]:
             diffs.append(f"{name} differs")
     po, pn = tlog_packets(o / "mavlink.tlog"), tlog_packets(n / "mavlink.tlog")
     if po != pn:
-        first = next((i for i, (a, b) in enumerate(zip(po, pn)) if a != b), min(len(po), len(pn)))
+        pairs = enumerate(zip(po, pn, strict=False))
+        first = next((i for i, (a, b) in pairs if a != b), min(len(po), len(pn)))
         diffs.append(f"mavlink.tlog: {len(po)} vs {len(pn)} packets, first difference at {first}")
     for name in ("qtables_initial.npz", "qtables_final.npz"):
         if _tables(o / name) != _tables(n / name):
