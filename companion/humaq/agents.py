@@ -159,6 +159,7 @@ class Transition:
     sector: int | None  # sector moved toward (relative to the bow at decision time); None = still
     shutdown: bool
     reached_goal: bool
+    speed_level: int = 0  # the level executed (after Rule II); only rewards.speed_bonus reads it
 
     def moved_sector_in_next_sweep(self) -> int | None:
         """The sector of the next sweep pointing in the absolute direction the rover moved."""
@@ -226,7 +227,8 @@ class ObstacleAvoidanceAgent(Agent):
 
     def reward(self, step: Transition, config: HumaqConfig) -> float:
         """Eq. 3b: the free distance (cm, clipped to the sensor's range) in the direction moved,
-        read from the next sweep, plus the repetition term."""
+        read from the next sweep, plus the repetition term, plus (a project option, 0 by
+        default) `rewards.speed_bonus` times the executed level's share of the top speed."""
         if step.shutdown:
             return 0.0
         reward = config.rewards.repetition_term(bool(step.next_percepts.rep))
@@ -234,6 +236,9 @@ class ObstacleAvoidanceAgent(Agent):
         if after is not None:
             distance = step.next_obs.sweep.range_cm[after]
             reward += min(max(distance, 0.0), config.rewards.max_range_cm)
+        if step.sector is not None and config.rewards.speed_bonus > 0.0:
+            top_rpm = config.speed.levels_rpm[-1]
+            reward += config.rewards.speed_bonus * config.speed.rpm(step.speed_level) / top_rpm
         return float(reward)
 
 

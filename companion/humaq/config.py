@@ -113,11 +113,19 @@ class RewardsConfig:
     repetition_scale: float = field(metadata=_rng(0.0))
     goal_reached: float = field(metadata=_rng())
     max_range_cm: float = field(metadata=_rng(0.0, exclusive_min=True))
+    speed_bonus: float = field(metadata=_rng(0.0))
 
     def repetition_term(self, repeated: bool) -> float:
         """The +10 / -20 (times scale) term for the next state's repetition percept."""
         base = self.repetition if repeated else self.no_repetition
         return base * self.repetition_scale
+
+
+@dataclass(frozen=True)
+class RanksConfig:
+    """How the goal-seeking state ranks the sweep's sectors (b1, b2, b3)."""
+
+    dark_margin_counts: float = field(metadata=_rng(0.0))
 
 
 @dataclass(frozen=True)
@@ -172,6 +180,7 @@ class HumaqConfig:
     arbiter: ArbiterConfig
     weights: WeightsConfig
     rewards: RewardsConfig
+    ranks: RanksConfig
     repetition: RepetitionConfig
     zones: ZonesConfig
     speed: SpeedConfig
@@ -329,6 +338,7 @@ __all__ = [
     "HungerConfig",
     "InitOffsetConfig",
     "LearningConfig",
+    "RanksConfig",
     "RepetitionConfig",
     "RewardsConfig",
     "SpeedConfig",

@@ -136,6 +136,7 @@ class HuMAQ:
             sector=decision.sector,
             shutdown=decision.shutdown,
             reached_goal=bool(reached_goal),
+            speed_level=decision.speed_level,
         )
         terminal = decision.shutdown or bool(reached_goal) or next_percepts.battery_critical
         if step_open.arbitration is None:

@@ -29,11 +29,19 @@ N_OBSTACLE_STATES = N_ZONES**N_RANKED * 2  # 250
 N_HUNGER_STATES = 2
 
 
-def brightest_sectors(light: tuple[float, ...] | list[float]) -> tuple[int, int, int]:
-    """Sectors of the three brightest readings, brightest first; ties -> lower sector first."""
+def brightest_sectors(
+    light: tuple[float, ...] | list[float], dark_margin: float = 0.0
+) -> tuple[int, int, int]:
+    """Sectors of the three brightest readings, brightest first; ties -> lower sector first.
+
+    With `dark_margin` > 0, readings not above the sweep's median by more than the margin are
+    dark: they rank after every lit sector, in sector order (defaults.toml [ranks])."""
     values = np.asarray(light, dtype=float)
     if values.shape != (N_SECTORS,):
         raise ValueError(f"expected {N_SECTORS} light readings (one per sector), got {len(values)}")
+    if dark_margin > 0.0:
+        dark = values <= np.median(values) + dark_margin
+        values = np.where(dark, -np.inf, values)  # all dark readings tie -> sector order
     order = np.argsort(-values, kind="stable")  # stable: equal readings keep sector order
     return int(order[0]), int(order[1]), int(order[2])
 
@@ -155,7 +163,7 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
         raise ValueError(
             f"expected {N_SECTORS} range readings (one per sector), got {len(sweep.range_cm)}"
         )
-    ranks = brightest_sectors(sweep.light)
+    ranks = brightest_sectors(sweep.light, config.ranks.dark_margin_counts)
     edges = config.zones.edges_cm
     sector_zones = tuple(zone_of(r, edges) for r in sweep.range_cm)
     zones = (sector_zones[ranks[0]], sector_zones[ranks[1]], sector_zones[ranks[2]])

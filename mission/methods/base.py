@@ -145,6 +145,7 @@ class BaselinePolicy:
             sector=pending.decision.sector,
             shutdown=pending.decision.shutdown,
             reached_goal=reached_goal,
+            speed_level=pending.decision.speed_level,
         )
         raw = {
             "goal": self._goal.reward(step, self.config),

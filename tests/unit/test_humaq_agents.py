@@ -1,5 +1,7 @@
 """Agents: the Watkins/Sarsa updates on hand-computed numbers, schedules, selection, rewards."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -146,6 +148,19 @@ def test_obstacle_reward_is_the_free_distance_in_the_direction_moved():
     assert agent.reward(step(before, after, 7), CFG) == 255 + 10
     # moved toward old sector 0 (0 deg absolute) = new sector 1 (315 + 45): 80 cm
     assert agent.reward(step(before, after, 0), CFG) == 80 + 10
+
+
+def test_obstacle_speed_bonus_is_off_by_default_and_scales_with_the_executed_level():
+    agent = ObstacleAvoidanceAgent(QTable.random(250, 5, CFG.learning, np.random.default_rng(0)))
+    before, after = obs([0] * 8), obs([0] * 8)
+    fast = replace(step(before, after, 0), speed_level=4)
+    assert agent.reward(fast, CFG) == 255 + 10  # the paper's eq. 3b: speed earns nothing
+    cfg = load_humaq_config({"learning": {"gamma": 0.6}, "rewards": {"speed_bonus": 50.0}})
+    assert agent.reward(fast, cfg) == 255 + 10 + 50.0
+    slow = replace(fast, speed_level=0)
+    assert agent.reward(slow, cfg) == pytest.approx(255 + 10 + 50.0 * 34.0 / 117.0)
+    still = replace(fast, sector=None)
+    assert agent.reward(still, cfg) == 10  # no move: no distance, no bonus
 
 
 def test_hunger_rewards_are_the_configured_ones():

@@ -64,6 +64,23 @@ def test_brightest_sectors_ties_go_to_the_lower_sector():
     assert brightest_sectors([1, 9, 3, 9, 0, 9, 0, 0]) == (1, 3, 5)
 
 
+def test_dark_margin_ranks_dark_sectors_in_sector_order():
+    # median 40.5: with a 6-count margin only sectors 6 (52) and 3 (47) are lit; noise among
+    # the dark ones (38..43) no longer picks b3
+    light = [41, 38, 43, 47, 40, 39, 52, 40]
+    assert brightest_sectors(light) == (6, 3, 2)  # the paper: noise decides b3
+    assert brightest_sectors(light, dark_margin=6.0) == (6, 3, 0)
+    assert brightest_sectors([40, 42, 38, 40, 41, 39, 53, 40], dark_margin=6.0) == (6, 0, 1)
+    assert brightest_sectors([40.0] * 8, dark_margin=6.0) == (0, 1, 2)
+
+
+def test_perceive_uses_the_configured_dark_margin():
+    cfg = load_humaq_config({"ranks": {"dark_margin_counts": 6.0}})
+    sweep = Sweep((41, 38, 43, 47, 40, 39, 52, 40), (255,) * 8, 0.0, 1.0)
+    p = perceive(Observation(sweep, 8.0, battery_low=False, battery_critical=False), 0, cfg)
+    assert p.ranks == (6, 3, 0)
+
+
 def test_brightest_sectors_needs_eight_readings():
     with pytest.raises(ValueError, match="expected 8 light readings"):
         brightest_sectors([1, 2, 3])
