@@ -25,6 +25,7 @@ from companion.humaq.types import N_SECTORS, Observation
 
 N_SPEED_LEVELS = 5  # Table VI
 CONTINUE, SHUTDOWN = 0, 1  # Hunger's actions
+ARRIVAL_GAIN_BRIGHTEST = "brightest"  # rewards.arrival_gain: the arrival sweep's brightest sector
 
 QChange = tuple[int, int, float, float]  # (state, action, old, new)
 
@@ -203,15 +204,21 @@ class GoalSeekingAgent(Agent):
 
     def reward(self, step: Transition, config: HumaqConfig) -> float:
         """Eq. 3a: light gain in the direction moved (the same absolute heading in both sweeps),
-        plus the repetition term, plus the goal bonus on arrival."""
+        plus the repetition term, plus the goal bonus on arrival. With
+        `rewards.arrival_gain = "brightest"` (a project option) the arrival's gain is read off
+        the next sweep's brightest sector instead of the moved direction."""
         if step.shutdown:
             return 0.0
-        reward = config.rewards.repetition_term(bool(step.next_percepts.rep))
+        rewards = config.rewards
+        reward = rewards.repetition_term(bool(step.next_percepts.rep))
         after = step.moved_sector_in_next_sweep()
         if after is not None and step.sector is not None:
-            reward += step.next_obs.sweep.light[after] - step.obs.sweep.light[step.sector]
+            now = step.next_obs.sweep.light[after]
+            if step.reached_goal and rewards.arrival_gain == ARRIVAL_GAIN_BRIGHTEST:
+                now = max(step.next_obs.sweep.light)
+            reward += now - step.obs.sweep.light[step.sector]
         if step.reached_goal:
-            reward += config.rewards.goal_reached
+            reward += rewards.goal_reached
         return float(reward)
 
 

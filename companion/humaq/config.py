@@ -112,6 +112,7 @@ class RewardsConfig:
     repetition: float = field(metadata=_rng())
     repetition_scale: float = field(metadata=_rng(0.0))
     goal_reached: float = field(metadata=_rng())
+    arrival_gain: str = field(metadata=_rng(choices=("moved_direction", "brightest")))
     max_range_cm: float = field(metadata=_rng(0.0, exclusive_min=True))
     speed_bonus: float = field(metadata=_rng(0.0))
 

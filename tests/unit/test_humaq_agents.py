@@ -163,6 +163,18 @@ def test_obstacle_speed_bonus_is_off_by_default_and_scales_with_the_executed_lev
     assert agent.reward(still, cfg) == 10  # no move: no distance, no bonus
 
 
+def test_arrival_gain_brightest_reads_the_arrival_sweeps_brightest_sector():
+    agent = GoalSeekingAgent(QTable.random(1024, 8, CFG.learning, np.random.default_rng(0)))
+    before = obs([300, 40, 40, 40, 40, 40, 40, 40])
+    after = obs([60, 40, 700, 40, 40, 40, 40, 40])  # arrived beside the lamp: sector 0 is dark
+    arrived = step(before, after, 0, reached=True)
+    bonus, rep = CFG.rewards.goal_reached, CFG.rewards.repetition_term(False)
+    assert agent.reward(arrived, CFG) == rep + (60 - 300) + bonus  # eq. 3a, the default
+    cfg = load_humaq_config({"learning": {"gamma": 0.6}, "rewards": {"arrival_gain": "brightest"}})
+    assert agent.reward(arrived, cfg) == rep + (700 - 300) + bonus
+    assert agent.reward(step(before, after, 0), cfg) == rep + (60 - 300)  # not arrived: eq. 3a
+
+
 def test_hunger_rewards_are_the_configured_ones():
     agent = HungerAgent(QTable.random(2, 2, CFG.learning, np.random.default_rng(0)))
     fine, low, critical = (
