@@ -152,6 +152,7 @@ def _run_tree(pythonpath: str, out: Path) -> None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--base", default=DEFAULT_BASE, help="the other tree (its PYTHONPATH)")
+    p.add_argument("--new", help="the tree under test (default: the one holding this script)")
     p.add_argument(
         "--keep-base", metavar="DIR", help="keep the other tree's runs in DIR and reuse them"
     )
@@ -160,7 +161,7 @@ def main() -> int:
     if args.worker:
         run_cases(Path(args.worker))
         return 0
-    here = str(Path(__file__).resolve().parents[1])
+    here = args.new or str(Path(__file__).resolve().parents[1])
     with tempfile.TemporaryDirectory() as tmp:
         new = Path(tmp) / "new"
         old = Path(args.keep_base) if args.keep_base else Path(tmp) / "old"

@@ -40,6 +40,7 @@ _MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of jun
 _KNOWN = mavlink.mavlink_map
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
+_SRC_AT, _COMP_AT = 5, 6  # a MAVLink2 frame's sysid and compid bytes
 
 
 class LinkError(Exception):
@@ -235,45 +236,62 @@ class Link(ABC):
     # -- parsing, filtering, signing --------------------------------------------------------
 
     def _feed(self, data: bytes) -> None:
+        """Parse one read: accepted messages queue up for `recv` and go to the tlog."""
         self.counters.bytes_received += len(data)
         buf = self._rx + data if self._rx else data
         self._rx = b""
         mav = self.mav
         if mav.signing.secret_key is not None or mav.buf_len():
             # signing configured: pymavlink checks (or asks about) every frame's signature
-            msgs = mav.parse_buffer(buf)
-        else:
-            msgs = self._split(buf)
-        if not msgs:
+            for msg in mav.parse_buffer(buf) or ():
+                self._accept(msg)
             return
         ident = self.identity
-        counters = self.counters
-        for msg in msgs:
-            mtype = msg.get_type()
-            if mtype == "BAD_DATA":
-                self._count_bad(msg)
-                continue
-            if isinstance(msg, mavlink.MAVLink_unknown):
-                # a message id outside the dialect: nothing can use it, and one by_type and
-                # telemetry-cache entry per garbage id would grow without bound
-                counters.unknown_ignored += 1
-                continue
-            if msg.get_srcSystem() != ident.target_sysid or (
-                msg.get_srcComponent() != ident.target_compid
-            ):
-                counters.foreign_ignored += 1
-                if mtype == "HEARTBEAT":
-                    src = (msg.get_srcSystem(), msg.get_srcComponent())
-                    counters.foreign_heartbeats[src] = msg.type
-                continue
-            counters.received += 1
-            counters.by_type[mtype] = counters.by_type.get(mtype, 0) + 1
-            if self.recorder is not None:
-                self.recorder.write_packet(bytes(msg.get_msgbuf()))
-            self._pending.append(msg)
+        tsys, tcomp = ident.target_sysid, ident.target_compid
+        for msg, frame in self._split(buf):
+            if frame is None:
+                self._accept(msg)  # pymavlink's parse: BAD_DATA, unknown, MAVLink1, signed
+            elif frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
+                self._take(msg, frame)
+            else:
+                self._foreign(msg)
 
-    def _split(self, buf: bytes) -> list[Any]:
-        """The messages in `buf`, exactly as pymavlink's parse_buffer returns them, faster.
+    def _accept(self, msg: Any) -> None:
+        """Sort one message of pymavlink's parser: bad, unknown, foreign, or ours."""
+        if msg.get_type() == "BAD_DATA":
+            self._count_bad(msg)
+        elif isinstance(msg, mavlink.MAVLink_unknown):
+            # a message id outside the dialect: nothing can use it, and one by_type and
+            # telemetry-cache entry per garbage id would grow without bound
+            self.counters.unknown_ignored += 1
+        elif msg.get_srcSystem() != self.identity.target_sysid or (
+            msg.get_srcComponent() != self.identity.target_compid
+        ):
+            self._foreign(msg)
+        else:
+            self._take(msg, msg.get_msgbuf())
+
+    def _foreign(self, msg: Any) -> None:
+        """A well-formed message from a system we do not listen to: counted, not handed on."""
+        counters = self.counters
+        counters.foreign_ignored += 1
+        if msg.get_type() == "HEARTBEAT":
+            counters.foreign_heartbeats[(msg.get_srcSystem(), msg.get_srcComponent())] = msg.type
+
+    def _take(self, msg: Any, frame: bytes | bytearray) -> None:
+        """An accepted message: counted, recorded (its frame, as received), queued."""
+        counters = self.counters
+        counters.received += 1
+        by_type = counters.by_type
+        mtype = msg.get_type()
+        by_type[mtype] = by_type.get(mtype, 0) + 1
+        if self.recorder is not None:
+            self.recorder.write_packet(bytes(frame))
+        self._pending.append(msg)
+
+    def _split(self, buf: bytes) -> list[tuple[Any, bytes | None]]:
+        """The messages in `buf`, exactly as pymavlink's parse_buffer returns them, faster;
+        each with its frame when decoded here (None when pymavlink's parser made it).
 
         Frames are split by magic and length. Unsigned MAVLink2 frames of known ids are
         decoded whole by companion.mavframe (CRC checked). Anything else (MAVLink1, signed,
@@ -284,7 +302,7 @@ class Link(ABC):
         """
         mav = self.mav
         decode = _DECODER.decode
-        out: list[Any] = []
+        out: list[tuple[Any, bytes | None]] = []
         n = len(buf)
         i = fast_bytes = fast_count = 0
         while i < n:
@@ -309,16 +327,15 @@ class Link(ABC):
                     if msg is not None:
                         fast_bytes += end - i
                         fast_count += 1
-                        out.append(msg)
+                        out.append((msg, frame))
                         i = end
                         continue
             else:
                 found = _MAGIC.search(buf, i + 1)
                 end = found.start() if found else n
                 frame = buf[i:end]
-            msgs = mav.parse_buffer(frame)
-            if msgs:
-                out.extend(msgs)
+            for msg in mav.parse_buffer(frame) or ():
+                out.append((msg, None))
             i = end
         if i < n:
             self._rx = buf[i:]

@@ -47,47 +47,142 @@ def _plain_attributes() -> frozenset[str]:
 
 
 _PLAIN_ATTRIBUTES = _plain_attributes()
+# what decode() sets after construction; filled in per message
+_DECODE_SETS = ("_signed", "_msgbuf", "_payload", "_crc", "_header")
+# a string-field probe: a value no zero payload holds, to see what the constructor derives
+_PROBE = b"probe"
+# distinct raw strings remembered per string field (names, param ids; texts vary more)
+_STRING_MEMO_MAX = 256
+_IMMUTABLE = (int, float, str, bytes, type(None))
+_ABSENT = object()
+
+
+class _Strings:
+    """What the constructor makes of one string field, remembered per raw value.
+
+    pymavlink's constructors keep a char[] field both raw (`_name_raw`) and decoded
+    (`name`); which attributes and how is found by probing the real constructor, and each
+    distinct raw value is run through it once.
+    """
+
+    __slots__ = ("args", "cls", "index", "keys", "memo", "tip")
+
+    def __init__(self, cls: type, args: list[Any], index: int, tip: int, keys: tuple) -> None:
+        self.cls, self.args, self.index, self.tip, self.keys = cls, args, index, tip, keys
+        self.memo: dict[bytes, tuple[tuple[str, Any], ...]] = {}
+
+    def derived(self, raw: bytes) -> tuple[tuple[str, Any], ...]:
+        """The (attribute, value) pairs the constructor sets for the unpacked `raw`."""
+        try:
+            return self.memo[raw]
+        except KeyError:
+            pass
+        args = list(self.args)
+        args[self.index] = raw.rstrip(b"\x00")  # as decode() terminates strings
+        made = vars(self.cls(*args))
+        pairs = tuple((k, made[k]) for k in self.keys)
+        if len(self.memo) >= _STRING_MEMO_MAX:
+            self.memo.clear()
+        self.memo[raw] = pairs
+        return pairs
 
 
 class _Plan:
-    """How to turn one message type's unpacked payload tuple into constructor arguments."""
+    """How one message type's unpacked payload becomes the object decode() returns."""
 
     __slots__ = (
-        "base", "cls", "crc_extra", "direct", "fields", "names", "size", "strings", "unpack",
+        "arrays", "cls", "crc_extra", "direct", "fields", "names", "scalar_get",
+        "scalar_names", "size", "strings", "template", "unpack", "unpack_from",
     )  # fmt: skip
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
         self.unpack = cls.unpacker.unpack
+        self.unpack_from = cls.unpacker.unpack_from
         self.size = cls.unpacker.size
         self.crc_extra = bytes((cls.crc_extra,))
+        self.names = tuple(cls.fieldnames)
         sample = self.unpack(bytes(self.size))  # zeros: tells bytes (char[]) from numbers
         order, lengths = cls.orders, cls.lengths
-        if sum(lengths) == len(lengths):
-            picks = [(order[i], 1) for i in range(len(order))]
-        else:
-            picks = [(sum(lengths[: order[i]]), lengths[order[i]]) for i in range(len(order))]
+        picks = [(sum(lengths[: order[i]]), lengths[order[i]]) for i in range(len(order))]
         self.fields = _picker(picks, sample)
         args = self.fields(sample)
-        self.strings = tuple(i for i, v in enumerate(args) if isinstance(v, bytes))
-        # What pymavlink's constructor sets besides the fields (type name, field names,
-        # instance field...), taken from one real instance so it follows pymavlink's version.
-        # Constructors that transform a field (string fields kept as str plus a `_raw` copy)
-        # are not copied: `base` is None and the constructor runs for each message.
-        self.names = tuple(cls.fieldnames)
-        made = vars(cls(*args))
-        extra = set(made) - set(self.names)
-        plain = extra == _PLAIN_ATTRIBUTES and all(
-            type(made[n]) is type(a) and made[n] == a for n, a in zip(self.names, args, strict=True)
-        )
-        self.base = {k: made[k] for k in extra} if plain else None
+        for i, v in enumerate(args):
+            if isinstance(v, bytes):
+                args[i] = v.rstrip(b"\x00")
+        text = [i for i, v in enumerate(args) if isinstance(v, bytes)]
+        self.template, self.strings = _template(cls, self.names, args, text, picks)
         # no arrays, no strings: the unpacked tuple maps straight onto the field names
         self.direct: tuple[str, ...] | None = None
-        if self.base is not None and not self.strings and sum(lengths) == len(lengths):
+        if self.template is not None and not text and sum(lengths) == len(lengths):
             wire = [""] * len(order)
             for i, name in enumerate(self.names):
                 wire[order[i]] = name
             self.direct = tuple(wire)
+        # otherwise: scalars by position, arrays as lists, strings through `strings`
+        skip = set(text)
+        scalars = [(self.names[i], tip) for i, (tip, n) in enumerate(picks)
+                   if n == 1 and i not in skip]  # fmt: skip
+        self.scalar_names = tuple(name for name, _ in scalars)
+        tips = [tip for _, tip in scalars]
+        self.scalar_get = _getter(tips)
+        self.arrays = tuple(
+            (self.names[i], tip, tip + n)
+            for i, (tip, n) in enumerate(picks)
+            if n > 1 and i not in skip
+        )
+
+    def fill(self, state: dict[str, Any], t: tuple[Any, ...]) -> None:
+        """Set the fields (and string-derived attributes) from the unpacked tuple `t`."""
+        state.update(zip(self.scalar_names, self.scalar_get(t), strict=True))
+        for name, a, b in self.arrays:
+            state[name] = list(t[a:b])
+        for field in self.strings:
+            state.update(field.derived(t[field.tip]))
+
+
+def _getter(tips: list[int]) -> Callable[[tuple], tuple]:
+    """A function from the unpacked tuple to the values at `tips`, as a tuple."""
+    if not tips:
+        return lambda t: ()
+    if len(tips) == 1:
+        only = tips[0]
+        return lambda t: (t[only],)
+    return operator.itemgetter(*tips)
+
+
+def _template(
+    cls: type, names: tuple[str, ...], args: list[Any], text: list[int], picks: list
+) -> tuple[dict[str, Any] | None, tuple[_Strings, ...]]:
+    """The instance dict a message starts from (every attribute the constructor and decode()
+    set, in their order) and the string fields' helpers; (None, ()) when the constructor
+    does more than store its arguments, so it must run for every message."""
+    made = vars(cls(*args))
+    plain = set(made) - set(names)
+    strings = []
+    for i in text:
+        probe = list(args)
+        probe[i] = _PROBE
+        changed = {k for k, v in vars(cls(*probe)).items() if made.get(k, _ABSENT) != v}
+        if names[i] not in changed or changed - plain - {names[i]}:
+            return None, ()
+        plain -= changed
+        strings.append(_Strings(cls, args, i, picks[i][0], tuple(k for k in made if k in changed)))
+    derived = {k for s in strings for k in s.keys}
+    if plain != _PLAIN_ATTRIBUTES - derived:
+        return None, ()
+    if any(
+        (type(made[n]) is not type(a) or made[n] != a)
+        for i, (n, a) in enumerate(zip(names, args, strict=True))
+        if i not in text
+    ):
+        return None, ()
+    class_values = [v for klass in cls.__mro__ for v in vars(klass).values()]
+    for k in plain - set(_DECODE_SETS):
+        v = made[k]
+        if not isinstance(v, _IMMUTABLE) and not any(v is c for c in class_values):
+            return None, ()  # a fresh mutable object per instance: cannot be shared
+    return dict(made), tuple(strings)
 
 
 def _picker(picks: list[tuple[int, int]], sample: tuple[Any, ...]) -> Callable[[tuple], list]:
@@ -139,33 +234,23 @@ class FastDecoder:
         covered = frame[1:-2] + plan.crc_extra
         if (_FASTCRC(covered, _CRC_INIT) if _FASTCRC else mavlink.x25crc(covered).crc) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
-        payload = frame[header_len:-2]
-        if len(payload) != plan.size:
-            # MAVLink2 drops trailing zero bytes; extensions unknown to this dialect are cut
-            payload = (payload + bytes(plan.size))[: plan.size]
-        if plan.direct is not None:
+        if mlen >= plan.size:
+            t = plan.unpack_from(frame, header_len)  # extensions unknown to the dialect: cut
+        else:  # MAVLink2 drops trailing zero bytes
+            t = plan.unpack(frame[header_len:-2] + bytes(plan.size - mlen))
+        template = plan.template
+        if template is None:
+            msg = _construct(plan, t)
+            state = msg.__dict__
+        else:
             # the instance pymavlink's constructor would build, without running it per message
             msg = object.__new__(plan.cls)
-            state = msg.__dict__
-            state.update(plan.base)
-            state.update(zip(plan.direct, plan.unpack(payload), strict=True))
-        else:
-            args = plan.fields(plan.unpack(payload))
-            for i in plan.strings:
-                args[i] = args[i].rstrip(b"\x00")
-            if plan.base is None:
-                try:
-                    msg = plan.cls(*args)
-                except Exception as exc:  # as pymavlink's decode() reports constructor failures
-                    raise mavlink.MAVError(
-                        f"Unable to instantiate {plan.cls.__name__}: {exc}"
-                    ) from None
-                state = msg.__dict__
+            state = template.copy()
+            if plan.direct is not None:
+                state.update(zip(plan.direct, t, strict=True))
             else:
-                msg = object.__new__(plan.cls)
-                state = msg.__dict__
-                state.update(plan.base)
-                state.update(zip(plan.names, args, strict=True))
+                plan.fill(state, t)
+            msg.__dict__ = state
         # what decode() sets after construction: buffers, CRC, header
         buf = bytearray(frame)
         state["_signed"] = False
@@ -174,3 +259,15 @@ class FastDecoder:
         state["_crc"] = crc
         state["_header"] = mavlink.MAVLink_header(msg_id, flags, compat, mlen, seq, src, comp)
         return msg
+
+
+def _construct(plan: _Plan, t: tuple[Any, ...]) -> mavlink.MAVLink_message:
+    """Run the message's own constructor (for types whose constructor transforms fields)."""
+    args = plan.fields(t)
+    for i, v in enumerate(args):
+        if isinstance(v, bytes):
+            args[i] = v.rstrip(b"\x00")
+    try:
+        return plan.cls(*args)
+    except Exception as exc:  # as pymavlink's decode() reports constructor failures
+        raise mavlink.MAVError(f"Unable to instantiate {plan.cls.__name__}: {exc}") from None

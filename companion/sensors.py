@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -189,3 +190,8 @@ class Sensors:
         handler = self._dispatch.get(msg.get_type())
         if handler is not None:
             handler(msg)
+
+    def handler_for(self, mtype: str) -> Callable[[Any], None] | None:
+        """What `on_message` calls for messages of type `mtype` (None: ignored), for a
+        caller that routes by type itself."""
+        return self._dispatch.get(mtype)

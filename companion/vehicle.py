@@ -40,6 +40,20 @@ EKF_READY_FLAGS = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EK
 _TYPE_MASK_ATTITUDE = 7  # ignore body roll/pitch/yaw rates: q + thrust only
 _TYPE_MASK_VEL_YAW = 2535  # LOCAL_NED: use vx, vy, vz and yaw only
 _STATUSTEXT_KEEP = 50
+_TWO_PI = 2 * math.pi
+
+
+def _attitude_sane(msg: Any) -> bool:
+    """Finite angles within one turn (a NaN yaw would become a NaN setpoint)."""
+    return all(math.isfinite(a) and abs(a) <= _TWO_PI for a in (msg.roll, msg.pitch, msg.yaw))
+
+
+def _hud_sane(msg: Any) -> bool:
+    return 0 <= msg.heading <= 360
+
+
+# per message type: what a healthy autopilot's message satisfies (see Vehicle._plausible)
+_SANE: dict[str, Callable[[Any], bool]] = {"ATTITUDE": _attitude_sane, "VFR_HUD": _hud_sane}
 
 
 class VehicleError(Exception):
@@ -138,6 +152,14 @@ class Vehicle:
             "STATUSTEXT": self._on_statustext,
             "PARAM_VALUE": self._on_param,
         }
+        # message type -> its handlers (see _route), filled in as types first arrive
+        self._routes: dict[str, tuple[Callable[[Any], None], ...]] = {}
+        # the figures every pump reads (the configuration is frozen)
+        self._poll_s = config.link.poll_s
+        self._link_loss_timeout_s = config.link.link_loss_timeout_s
+        self._clock_leap_s = config.link.clock_leap_s
+        self._clock_leap_confirm = config.link.clock_leap_confirm
+        self._stall_timeout_s = config.watchdog.stall_timeout_s
 
     # -- the pump ---------------------------------------------------------------------------
 
@@ -148,64 +170,77 @@ class Vehicle:
         if now >= self._next_hb_wall:
             self._send_heartbeat()
             self._next_hb_wall = now + self._hb_period
-        msg = self.link.recv(self.config.link.poll_s)
+        msg = self.link.recv(self._poll_s)
         if msg is None:
-            if self._wall() - self._last_rx_wall > self.config.link.link_loss_timeout_s:
-                self.in_control = False
-                raise LinkLost(
-                    f"no message from the autopilot for {self.config.link.link_loss_timeout_s} s"
-                )
+            self._check_link_alive()
             return None
         self._last_rx_wall = self._wall()
-        if not self._plausible(msg):
+        mtype = msg.get_type()
+        t = vars(msg).get("time_boot_ms")  # a field: in the instance dict when the type has it
+        if not self._plausible(msg, mtype, t):
             self.telemetry_rejected += 1
             return None
-        mtype = msg.get_type()
         self.last[mtype] = msg
-        t = getattr(msg, "time_boot_ms", None)
         if t is not None and (self.time_s is None or t / 1000.0 > self.time_s):
             self.time_s = t / 1000.0
-        handler = self._handlers.get(mtype)
-        if handler is not None:
+        route = self._routes.get(mtype)
+        for handler in self._route(mtype) if route is None else route:
             handler(msg)
-        self.sensors.on_message(msg)
-        due = self.time_s is not None and self.time_s >= self._next_keepalive
-        if due and self.in_control and self.setpoint is not None:
+        if self._keepalive_due():
             self._send_setpoint()
         return msg
 
-    def _plausible(self, msg: Any) -> bool:
+    def _keepalive_due(self) -> bool:
+        """In control with a setpoint whose re-send is due by the vehicle clock."""
+        return (
+            self.in_control
+            and self.setpoint is not None
+            and self.time_s is not None
+            and self.time_s >= self._next_keepalive
+        )
+
+    def _route(self, mtype: str) -> tuple[Callable[[Any], None], ...]:
+        """Who handles a message type, in order: the facade's handler, then the sensors'."""
+        handlers = (self._handlers.get(mtype), self.sensors.handler_for(mtype))
+        route = tuple(h for h in handlers if h is not None)
+        self._routes[mtype] = route
+        return route
+
+    def _check_link_alive(self) -> None:
+        """After an empty receive: LinkLost once the autopilot has been silent too long."""
+        if self._wall() - self._last_rx_wall > self._link_loss_timeout_s:
+            self.in_control = False
+            raise LinkLost(f"no message from the autopilot for {self._link_loss_timeout_s} s")
+
+    def _plausible(self, msg: Any, mtype: str, t: int | None) -> bool:
         """False for what no healthy autopilot sends; such a message is dropped whole.
 
         A non-finite ATTITUDE would become a NaN heading (and a NaN setpoint). A time_boot_ms
-        far ahead of the vehicle clock would freeze every vehicle-time wait (nothing after it
-        is 'later'), so a leap counts only once several messages in a row agree on it, as
+        `t` far ahead of the vehicle clock would freeze every vehicle-time wait (nothing after
+        it is 'later'), so a leap counts only once several messages in a row agree on it, as
         they do after a link outage; a lone CRC-valid garbage frame never moves the clock.
         """
-        mtype = msg.get_type()
-        if mtype == "ATTITUDE" and not all(
-            math.isfinite(a) and abs(a) <= 2 * math.pi for a in (msg.roll, msg.pitch, msg.yaw)
-        ):
+        sane = _SANE.get(mtype)
+        if sane is not None and not sane(msg):
             return False
-        if mtype == "VFR_HUD" and not 0 <= msg.heading <= 360:
-            return False
-        t = getattr(msg, "time_boot_ms", None)
-        leap_s = self.config.link.clock_leap_s
-        if t is None or self.time_s is None or t / 1000.0 <= self.time_s + leap_s:
-            if t is not None:
+        if t is None:
+            return True
+        leap_s = self._clock_leap_s
+        if self.time_s is None or t / 1000.0 <= self.time_s + leap_s:
+            if self._leap:
                 self._leap.clear()
             return True
         t_s = t / 1000.0
         if self._leap and abs(t_s - self._leap[-1]) > leap_s:
             self._leap.clear()
         self._leap.append(t_s)
-        if len(self._leap) >= self.config.link.clock_leap_confirm:
+        if len(self._leap) >= self._clock_leap_confirm:
             self._leap.clear()
             return True
         return False
 
     def _check_watchdog(self, now: float) -> None:
-        limit = self.config.watchdog.stall_timeout_s
+        limit = self._stall_timeout_s
         last, self._last_pump_wall = self._last_pump_wall, now
         if self.in_control and last is not None and limit > 0 and now - last > limit:
             self.stalls += 1

@@ -89,7 +89,7 @@ def test_split_equals_pymavlink_parse_buffer(seed):
     got, want = [], []
     for data in reads:
         buf, link._rx = link._rx + data, b""
-        got.extend(link._split(buf))
+        got.extend(m for m, _frame in link._split(buf))
         want.extend(ref.parse_buffer(data) or [])
     assert [_key(m) for m in got] == [_key(m) for m in want]
     assert link.mav.total_packets_received == ref.total_packets_received
