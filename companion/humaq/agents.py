@@ -25,7 +25,9 @@ from companion.humaq.types import N_SECTORS, Observation
 
 N_SPEED_LEVELS = 5  # Table VI
 CONTINUE, SHUTDOWN = 0, 1  # Hunger's actions
-ARRIVAL_GAIN_BRIGHTEST = "brightest"  # rewards.arrival_gain: the arrival sweep's brightest sector
+# rewards.light_gain: eq. 3a's gain read off the brightest sectors (every update / arrival only)
+LIGHT_GAIN_BRIGHTEST = "brightest"
+LIGHT_GAIN_BRIGHTEST_ON_ARRIVAL = "brightest_on_arrival"
 
 QChange = tuple[int, int, float, float]  # (state, action, old, new)
 
@@ -204,19 +206,22 @@ class GoalSeekingAgent(Agent):
 
     def reward(self, step: Transition, config: HumaqConfig) -> float:
         """Eq. 3a: light gain in the direction moved (the same absolute heading in both sweeps),
-        plus the repetition term, plus the goal bonus on arrival. With
-        `rewards.arrival_gain = "brightest"` (a project option) the arrival's gain is read off
-        the next sweep's brightest sector instead of the moved direction."""
+        plus the repetition term, plus the goal bonus on arrival. `rewards.light_gain` (a
+        project option) may read the gain off the sweeps' brightest sectors instead: on the
+        arriving update only, or on every update (defaults.toml [rewards])."""
         if step.shutdown:
             return 0.0
         rewards = config.rewards
         reward = rewards.repetition_term(bool(step.next_percepts.rep))
         after = step.moved_sector_in_next_sweep()
+        brightest = rewards.light_gain == LIGHT_GAIN_BRIGHTEST or (
+            step.reached_goal and rewards.light_gain == LIGHT_GAIN_BRIGHTEST_ON_ARRIVAL
+        )
         if after is not None and step.sector is not None:
-            now = step.next_obs.sweep.light[after]
-            if step.reached_goal and rewards.arrival_gain == ARRIVAL_GAIN_BRIGHTEST:
-                now = max(step.next_obs.sweep.light)
-            reward += now - step.obs.sweep.light[step.sector]
+            if brightest:
+                reward += max(step.next_obs.sweep.light) - max(step.obs.sweep.light)
+            else:
+                reward += step.next_obs.sweep.light[after] - step.obs.sweep.light[step.sector]
         if step.reached_goal:
             reward += rewards.goal_reached
         return float(reward)

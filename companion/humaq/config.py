@@ -112,7 +112,9 @@ class RewardsConfig:
     repetition: float = field(metadata=_rng())
     repetition_scale: float = field(metadata=_rng(0.0))
     goal_reached: float = field(metadata=_rng())
-    arrival_gain: str = field(metadata=_rng(choices=("moved_direction", "brightest")))
+    light_gain: str = field(
+        metadata=_rng(choices=("moved_direction", "brightest_on_arrival", "brightest"))
+    )
     max_range_cm: float = field(metadata=_rng(0.0, exclusive_min=True))
     speed_bonus: float = field(metadata=_rng(0.0))
 

@@ -163,16 +163,25 @@ def test_obstacle_speed_bonus_is_off_by_default_and_scales_with_the_executed_lev
     assert agent.reward(still, cfg) == 10  # no move: no distance, no bonus
 
 
-def test_arrival_gain_brightest_reads_the_arrival_sweeps_brightest_sector():
+def test_light_gain_options_read_the_brightest_sectors():
     agent = GoalSeekingAgent(QTable.random(1024, 8, CFG.learning, np.random.default_rng(0)))
     before = obs([300, 40, 40, 40, 40, 40, 40, 40])
     after = obs([60, 40, 700, 40, 40, 40, 40, 40])  # arrived beside the lamp: sector 0 is dark
-    arrived = step(before, after, 0, reached=True)
+    arrived, passed = step(before, after, 0, reached=True), step(before, after, 0)
     bonus, rep = CFG.rewards.goal_reached, CFG.rewards.repetition_term(False)
     assert agent.reward(arrived, CFG) == rep + (60 - 300) + bonus  # eq. 3a, the default
-    cfg = load_humaq_config({"learning": {"gamma": 0.6}, "rewards": {"arrival_gain": "brightest"}})
-    assert agent.reward(arrived, cfg) == rep + (700 - 300) + bonus
-    assert agent.reward(step(before, after, 0), cfg) == rep + (60 - 300)  # not arrived: eq. 3a
+
+    def cfg(mode):
+        return load_humaq_config({"learning": {"gamma": 0.6}, "rewards": {"light_gain": mode}})
+
+    on_arrival = cfg("brightest_on_arrival")
+    assert agent.reward(arrived, on_arrival) == rep + (700 - 300) + bonus
+    assert agent.reward(passed, on_arrival) == rep + (60 - 300)  # not arrived: eq. 3a
+    every = cfg("brightest")
+    assert agent.reward(passed, every) == rep + (700 - 300)
+    away = step(obs([40, 40, 40, 40, 90, 40, 40, 40]), obs([40, 40, 40, 40, 70, 40, 40, 40]), 0)
+    assert agent.reward(away, CFG) == rep  # eq. 3a: driving away from the lamp costs nothing
+    assert agent.reward(away, every) == rep - 20
 
 
 def test_hunger_rewards_are_the_configured_ones():
