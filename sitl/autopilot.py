@@ -95,6 +95,7 @@ class Autopilot:
         # servo outputs 1..N: 0 = never commanded (what SERVO_OUTPUT_RAW shows)
         self.servo_pwm = [0] * sim.cfg.servos.outputs
         self._deadband = math.radians(sim.cfg.rover.heading_deadband_deg)
+        self._gain = sim.cfg.rover.heading_gain_per_s
         self._param_rev = -1
         self._refresh_params()
 
@@ -389,42 +390,52 @@ class Autopilot:
 
     def demand(self, dt: float) -> tuple[float, float]:
         """(speed m/s, turn rate rad/s) asked of the motors this tick, rate-limited."""
-        sim, p = self.sim, self.sim.params
-        self._refresh_params()
+        sim = self.sim
+        if sim.params.revision != self._param_rev:
+            self._refresh_params()
         if self._failsafes_enabled:
             self._check_failsafes()
         want_speed, want_rate = 0.0, 0.0
-        body = sim.body
         t = self.target
-        stale = t is not None and t.kind != "point" and sim.time_s - t.time_s > GUIDED_TIMEOUT_S
-        if self.mode == GUIDED and stale:
-            sim.statustext(mav.MAV_SEVERITY_WARNING, "target not received last 3secs, stopping")
-            self.target = t = None
-        max_rate = self._max_rate
-        gain = sim.cfg.rover.heading_gain_per_s
+        if t is not None:
+            stale = t.kind != "point" and sim.time_s - t.time_s > GUIDED_TIMEOUT_S
+            if self.mode == GUIDED and stale:
+                sim.statustext(mav.MAV_SEVERITY_WARNING, "target not received last 3secs, stopping")
+                self.target = t = None
         if self.armed and sim.ekf_ready:
-            if self.mode == GUIDED and t is not None:
-                if t.kind == "heading":
-                    want_speed = t.speed
-                    want_rate = self._heading_rate(wrap_pi(t.heading - body.heading), gain)
-                elif t.kind == "rate":
-                    want_speed, want_rate = t.speed, t.turn_rate
-                else:
-                    want_speed, want_rate = self._to_point(t.x, t.y, t.speed, gain)
-            elif self.mode in (RTL, SMART_RTL):
-                hx, hy = self.home_xy
-                want_speed, want_rate = self._to_point(hx, hy, p.get("WP_SPEED"), gain)
+            want_speed, want_rate = self._guidance(t)
+        max_rate = self._max_rate
         # clamps written out (exactly max(lo, min(hi, x))): builtin calls cost per tick
         want_rate = want_rate if want_rate < max_rate else max_rate
         want_rate = want_rate if want_rate > -max_rate else -max_rate
-        # speed ramp: ATC_ACCEL_MAX speeding up, ATC_DECEL_MAX slowing down
         cur = self.speed_demand
+        if want_speed == 0.0 and cur == 0.0 and self._accel >= 0.0:
+            # at rest and staying so: the ramp below would give exactly +0.0 (speed_demand is
+            # never -0.0: a sum is -0.0 only when both terms are)
+            self.speed_demand = 0.0
+            return 0.0, want_rate
+        # speed ramp: ATC_ACCEL_MAX speeding up, ATC_DECEL_MAX slowing down
         slowing = abs(want_speed) < abs(cur) or want_speed * cur < 0
         step = (self._decel if slowing else self._accel) * dt
         delta = want_speed - cur
         delta = delta if delta < step else step
         self.speed_demand = cur + (delta if delta > -step else -step)
         return self.speed_demand, want_rate
+
+    def _guidance(self, t: GuidedTarget | None) -> tuple[float, float]:
+        """(speed, turn rate) wanted by the mode, armed and with a position estimate."""
+        gain = self._gain
+        if self.mode == GUIDED and t is not None:
+            if t.kind == "heading":
+                err = wrap_pi(t.heading - self.sim.body.heading)
+                return t.speed, self._heading_rate(err, gain)
+            if t.kind == "rate":
+                return t.speed, t.turn_rate
+            return self._to_point(t.x, t.y, t.speed, gain)
+        if self.mode in (RTL, SMART_RTL):
+            hx, hy = self.home_xy
+            return self._to_point(hx, hy, self.sim.params.get("WP_SPEED"), gain)
+        return 0.0, 0.0
 
     def _to_point(self, x: float, y: float, speed: float, gain: float) -> tuple[float, float]:
         body = self.sim.body

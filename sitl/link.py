@@ -8,10 +8,14 @@ other's streams. The TCP server and the virtual endpoint only carry this object'
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
+import inspect
 import operator
 import random
-from collections.abc import Iterable
+import struct
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -39,11 +43,31 @@ DEFAULT_STREAM_HZ = 1.0  # ArduPilot Rover's SRn_* defaults
 
 
 _FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
+_HEADER = struct.Struct("<BBBBBB3s")  # len, incompat, compat, seq, sysid, compid, msgid
+_CRC = struct.Struct("<H")
 
 
-def _crc16(data: bytes) -> int:
+_CRC_INIT = 0xFFFF
+
+
+def _crc16_slow(data: bytes) -> int:
     """MAVLink's X.25 CRC, as pymavlink computes it."""
-    return _FAST_CRC(data, 0xFFFF) if _FAST_CRC is not None else mav.x25crc(data).crc
+    return mav.x25crc(data).crc
+
+
+# the C routine bound to its initial value: one call per frame, no Python wrapper
+_crc16 = functools.partial(_FAST_CRC, initial=_CRC_INIT) if _FAST_CRC is not None else _crc16_slow
+
+
+def _trim(payload: bytes) -> bytes:
+    """MAVLink2 payload truncation: trailing zeros dropped, at least one byte kept."""
+    return payload.rstrip(b"\x00") or payload[:1]
+
+
+def _ident(cls: type) -> tuple[bytes, bytes]:
+    """A message type's id (3 bytes, little-endian) and CRC extra byte: fixed per type."""
+    msgid = cls.id
+    return bytes((msgid & 0xFF, msgid >> 8 & 0xFF, msgid >> 16)), bytes((cls.crc_extra,))
 
 
 class _PayloadSpec:
@@ -70,12 +94,7 @@ class _PayloadSpec:
         self.get = get if len(names) > 1 else (lambda m: (get(m),))
         self.arrays = frozenset(arrays)
         self.pack = cls.unpacker.pack
-        msgid = cls.id
-        # message id (3 bytes, little-endian) and the CRC extra: fixed per type
-        self.ident = (
-            bytes((msgid & 0xFF, msgid >> 8 & 0xFF, msgid >> 16)),
-            bytes((cls.crc_extra,)),
-        )
+        self.ident = _ident(cls)
 
 
 _PAYLOAD_SPECS: dict[type, _PayloadSpec] = {}
@@ -88,35 +107,114 @@ def _payload_spec(cls: type) -> _PayloadSpec:
     return spec
 
 
-def payload_of(msg: mav.MAVLink_message) -> bytes:
+def _flatten(values: Sequence[Any], arrays: frozenset[int]) -> list[Any]:
+    """Wire values with the array fields (at positions `arrays`) spread out element-wise."""
+    flat: list[Any] = []
+    for i, v in enumerate(values):
+        if i in arrays:
+            flat.extend(v)
+        else:
+            flat.append(v)
+    return flat
+
+
+def payload_of(msg: mav.MAVLink_message | Outgoing) -> bytes:
     """The message's MAVLink2 payload (trailing zeros trimmed), computed once per message
     object, so one telemetry message built per tick is serialised once for all links."""
+    if type(msg) is Outgoing:
+        return msg.payload
     cached = msg.__dict__.get("_sitl_payload")
     if cached is None:
         spec = _PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))
         values = spec.get(msg)
         if spec.arrays:
-            flat: list = []
-            for i, v in enumerate(values):
-                if i in spec.arrays:
-                    flat.extend(v)
-                else:
-                    flat.append(v)
-            values = flat
-        payload = spec.pack(*values)
-        cached = payload.rstrip(b"\x00") or payload[:1]
+            values = _flatten(values, spec.arrays)
+        cached = _trim(spec.pack(*values))
         msg._sitl_payload = cached  # type: ignore[attr-defined]
     return cached
 
 
-def frame_v2(msg: mav.MAVLink_message, seq: int, sysid: int, compid: int) -> bytes:
+class Packer:
+    """One message type packed straight from its constructor arguments: the bytes of
+    pymavlink's generated `pack()` without building the message object first (which costs
+    more than the packing, for a message only ever serialised)."""
+
+    __slots__ = ("_arrays", "_n", "_pack", "_wire_order", "cls", "defaults", "ident")
+
+    def __init__(self, cls: type) -> None:
+        self.cls = cls
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        if [p.name for p in params] != list(cls.fieldnames):
+            raise TypeError(f"{cls.__name__}: constructor arguments are not its fields")
+        self._n = len(params)
+        # trailing optional arguments (MAVLink2 extensions), filled in as the constructor does
+        self.defaults = tuple(p.default for p in params if p.default is not inspect.Parameter.empty)
+        position = {name: i for i, name in enumerate(cls.fieldnames)}
+        order = [position[name] for name in cls.ordered_fieldnames]
+        getter = operator.itemgetter(*order)
+        self._wire_order = getter if len(order) > 1 else (lambda args: (getter(args),))
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        arrays = [
+            i
+            for i, (name, length) in enumerate(
+                zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
+            )
+            if length and types[name] != "char"
+        ]
+        # spread from the last so the earlier wire positions stay where they are
+        self._arrays = tuple(reversed(arrays))
+        self._pack = cls.unpacker.pack
+        self.ident = _ident(cls)
+
+    def __call__(self, *args: Any) -> Outgoing:
+        """The message with these constructor arguments, its payload packed now."""
+        missing = self._n - len(args)
+        if missing:
+            if not 0 < missing <= len(self.defaults):
+                raise TypeError(f"{self.cls.__name__}: {len(args)} arguments for {self._n}")
+            args += self.defaults[-missing:]
+        values = self._wire_order(args)
+        if self._arrays:
+            values = list(values)
+            for i in self._arrays:
+                values[i : i + 1] = values[i]  # an array field becomes its elements
+        return Outgoing(self, args, _trim(self._pack(*values)))
+
+
+class Outgoing:
+    """A message built by a `Packer`: its MAVLink2 payload, plus its arguments for the rare
+    link that needs pymavlink's own packing (signing)."""
+
+    __slots__ = ("args", "packer", "payload")
+
+    def __init__(self, packer: Packer, args: tuple[Any, ...], payload: bytes) -> None:
+        self.packer = packer
+        self.args = args
+        self.payload = payload
+
+    def message(self) -> mav.MAVLink_message:
+        """The pymavlink message object with the same fields."""
+        return self.packer.cls(*self.args)
+
+    def pack(self, m: mav.MAVLink) -> bytes:
+        """pymavlink's packing (sequence, signing) of the same message."""
+        return self.message().pack(m)
+
+    def get_type(self) -> str:
+        return self.packer.cls.msgname
+
+
+def frame_v2(msg: mav.MAVLink_message | Outgoing, seq: int, sysid: int, compid: int) -> bytes:
     """An unsigned MAVLink2 frame, byte-identical to pymavlink's `msg.pack(mav)`."""
-    payload = payload_of(msg)
-    # by class, not msg.id: some messages have a field called "id"
-    ident, extra = (_PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))).ident
-    covered = bytes((len(payload), 0, 0, seq, sysid, compid)) + ident + payload
-    crc = _crc16(covered + extra)
-    return b"\xfd" + covered + crc.to_bytes(2, "little")
+    if type(msg) is Outgoing:
+        payload = msg.payload
+        ident, extra = msg.packer.ident
+    else:
+        payload = payload_of(msg)
+        # by class, not msg.id: some messages have a field called "id"
+        ident, extra = (_PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))).ident
+    covered = _HEADER.pack(len(payload), 0, 0, seq, sysid, compid, ident) + payload
+    return b"\xfd" + covered + _CRC.pack(_crc16(covered + extra))
 
 
 class Link:
@@ -238,7 +336,7 @@ class Link:
 
     # --- bytes out ---------------------------------------------------------------------------
 
-    def send(self, msg: mav.MAVLink_message, now: float) -> None:
+    def send(self, msg: mav.MAVLink_message | Outgoing, now: float) -> None:
         """Encode with this link's sequence/signing and queue (through the fault injector)."""
         if self.closed:
             return
@@ -256,7 +354,11 @@ class Link:
             if when > now:
                 self._out_delayed.append((when, packet))
                 return
-        self._append(packet)
+        out = self._out
+        if len(out) + len(packet) > self.tx_limit:
+            self.tx_overflow += 1
+            return
+        out += packet
 
     def _append(self, packet: bytes) -> None:
         if len(self._out) + len(packet) > self.tx_limit:

@@ -55,7 +55,8 @@ class Rangefinder:
 
     def echo_m(self, world: World, x: float, y: float, bearing_rad: float) -> float:
         """Nearest surface in the cone (m), inf when nothing within max_cm (cacheable)."""
-        return min(world.ray_distance(x, y, bearing_rad + o, self._max_m) for o in self._offsets)
+        bearings = [bearing_rad + o for o in self._offsets]
+        return world.cone_distance(x, y, bearings, self._max_m)
 
     def measure(self, echo_m: float, terrain: Terrain, rng: random.Random) -> int | None:
         """Distance in cm (min_cm..max_cm) with noise and dropouts, or None for no echo."""

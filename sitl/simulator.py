@@ -18,15 +18,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sitl.autopilot import Autopilot
 from sitl.config import ConfigError, FaultsSection, SimConfig, load_config
 from sitl.faults import FaultInjector
-from sitl.link import Link, make_link_rng
+from sitl.link import Link, Outgoing, make_link_rng
 from sitl.missions import Mission
 from sitl.params import ParamStore
 from sitl.protocol import Protocol
 from sitl.sensors import LightSensor, Rangefinder
-from sitl.telemetry import Geo, Telemetry
+from sitl.telemetry import NAMED_VALUE_FLOAT, Geo, Telemetry
 from sitl.vehicle import Battery, Head, RoverBody
 
 PARAMS_PER_TICK = 20  # PARAM_REQUEST_LIST answers are paced like ArduPilot's background sender
+_DUE_SLACK_S = 1e-9  # a sensor reading is due this much before its time (float drift)
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,8 @@ class Simulator:
         self._range_period = 1.0 / cfg.rangefinder.update_hz
         self._next_light = 0.0
         self._next_range = 0.0
+        self._next_sense = -_DUE_SLACK_S  # the earlier of the two, less the slack
+        self._ekf_warmup_s = cfg.sim.ekf_warmup_s
         self.light_counts = 0
         self.range_cm: int | None = None
         self._sensor_pose: tuple[float, float, float, float] | None = None
@@ -193,71 +196,89 @@ class Simulator:
         if rng:
             self.range_cm = self.range_sensor.measure(self._echo_m, self.terrain, self._rng_range)
 
-    def step(self) -> None:
-        """Advance one physics tick and emit whatever is due on every link."""
-        self.ticks += 1
-        now = self.time_s = self.ticks * self.dt
-        dt = self.dt
-        if self._delays_possible:
-            for link in self.links:
-                if link.holds_incoming:
-                    for msg in link.due_incoming(now):
-                        self.protocol.handle(link, msg)
-        if not self.ekf_ready and now >= self.cfg.sim.ekf_warmup_s:
-            self.ekf_ready = True
-            self.autopilot.home_xy = (self.body.x, self.body.y)
-            self.statustext(mav.MAV_SEVERITY_INFO, "EKF3 IMU0 origin set")
-            home = self.telemetry.build(mav.MAVLINK_MSG_ID_HOME_POSITION)
-            for link in self.links:  # ArduPilot announces a new home on every link
-                if home is not None and not link.closed:
-                    link.send(home, now)
-        speed, rate = self.autopilot.demand(dt)
-        body = self.body
-        body.step(dt, speed, rate, self.terrain, self.world, self._rng_motion)
-        head_moving = self.head.moving
-        if head_moving:  # a head at its target does not move (Head.step's own early return)
-            self.head.step(dt)
-        self.battery.step(dt, body.speed, body.turn_rate, head_moving)
-
-        light_due = now >= self._next_light - 1e-9
-        range_due = now >= self._next_range - 1e-9
-        if light_due or range_due:
-            self._read_sensors(light_due, range_due)
+    def _sense(self, now: float) -> Outgoing | None:
+        """Read the sensors that are due; the light script's NAMED_VALUE_FLOAT if it sends."""
+        light_due = now >= self._next_light - _DUE_SLACK_S
+        range_due = now >= self._next_range - _DUE_SLACK_S
+        self._read_sensors(light_due, range_due)
         if range_due:
             self._next_range += self._range_period
         light_msg = None
         if light_due:
             self._next_light += self._light_period
             if self.params.get("SCR_ENABLE"):
-                light_msg = mav.MAVLink_named_value_float_message(
+                light_msg = NAMED_VALUE_FLOAT(
                     round(now * 1000.0) & 0xFFFFFFFF, self._light_name, float(self.light_counts)
                 )
+        # the earliest of the two: min(a, b) - slack == min(a - slack, b - slack), exactly
+        self._next_sense = min(self._next_light, self._next_range) - _DUE_SLACK_S
+        return light_msg
 
+    def _deliver_held(self, now: float) -> None:
+        """Client packets held back by an injected delay whose time has come."""
+        for link in self.links:
+            if link.holds_incoming:
+                for msg in link.due_incoming(now):
+                    self.protocol.handle(link, msg)
+
+    def _ekf_origin(self, now: float) -> None:
+        """The position estimate becomes ready: home is set and announced."""
+        self.ekf_ready = True
+        self.autopilot.home_xy = (self.body.x, self.body.y)
+        self.statustext(mav.MAV_SEVERITY_INFO, "EKF3 IMU0 origin set")
+        home = self.telemetry.build(mav.MAVLINK_MSG_ID_HOME_POSITION)
+        for link in self.links:  # ArduPilot announces a new home on every link
+            if home is not None and not link.closed:
+                link.send(home, now)
+
+    def step(self) -> None:
+        """Advance one physics tick and emit whatever is due on every link."""
+        self.ticks += 1
+        now = self.time_s = self.ticks * self.dt
+        dt = self.dt
+        if self._delays_possible:
+            self._deliver_held(now)
+        if not self.ekf_ready and now >= self._ekf_warmup_s:
+            self._ekf_origin(now)
+        speed, rate = self.autopilot.demand(dt)
+        body = self.body
+        body.step(dt, speed, rate, self.terrain, self.world, self._rng_motion)
+        head = self.head
+        head_moving = head.angle_deg != head.target_deg  # Head.moving, without the call
+        if head_moving:
+            head.step(dt)
+        self.battery.step(dt, body.speed, body.turn_rate, head_moving)
+        light_msg = self._sense(now) if now >= self._next_sense else None
         if self._texts:
             self._flush_texts()
-        build = self.telemetry.build
         for link in self.links:
-            if link.closed:
-                continue
-            if link.faults.active and link.faults.should_disconnect(now, link.opened_at):
-                link.close()
-                continue
-            if light_msg is not None and link.active:
-                link.send(light_msg, now)
-            if now >= link.next_stream_due:
-                for msgid in link.due_streams(now):
-                    msg = build(msgid)
-                    if msg is not None:
-                        link.send(msg, now)
-            while link.requested:
-                msg = build(link.requested.popleft())
+            if not link.closed:
+                self._serve(link, now, light_msg)
+
+    def _serve(self, link: Link, now: float, light_msg: Outgoing | None) -> None:
+        """One link's output this tick: light, due streams, requests, parameters, delays."""
+        faults = link.faults
+        if faults.active and faults.should_disconnect(now, link.opened_at):
+            link.close()
+            return
+        if light_msg is not None and link.active:
+            link.send(light_msg, now)
+        if now >= link.next_stream_due:
+            build = self.telemetry.build
+            for msgid in link.due_streams(now):
+                msg = build(msgid)
                 if msg is not None:
                     link.send(msg, now)
-            if link.param_queue:
-                for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
-                    self.protocol.send_param(link, link.param_queue.popleft())
-            if self._delays_possible and link.holds_outgoing:
-                link.flush_delayed(now)
+        if link.requested:
+            while link.requested:
+                msg = self.telemetry.build(link.requested.popleft())
+                if msg is not None:
+                    link.send(msg, now)
+        if link.param_queue:
+            for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
+                self.protocol.send_param(link, link.param_queue.popleft())
+        if self._delays_possible and link.holds_outgoing:
+            link.flush_delayed(now)
 
     def run_for(self, seconds: float) -> None:
         """Advance `seconds` of simulated time (rounded to whole ticks)."""

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl.link import Outgoing, Packer
+
 if TYPE_CHECKING:
     from sitl.simulator import Simulator
 
@@ -62,6 +64,24 @@ CAPABILITIES = (
 )
 
 
+# the streamed messages, packed straight from their fields (sitl.link.Packer)
+HEARTBEAT = Packer(mav.MAVLink_heartbeat_message)
+SYS_STATUS = Packer(mav.MAVLink_sys_status_message)
+BATTERY_STATUS = Packer(mav.MAVLink_battery_status_message)
+ATTITUDE = Packer(mav.MAVLink_attitude_message)
+VFR_HUD = Packer(mav.MAVLink_vfr_hud_message)
+GLOBAL_POSITION_INT = Packer(mav.MAVLink_global_position_int_message)
+LOCAL_POSITION_NED = Packer(mav.MAVLink_local_position_ned_message)
+EKF_STATUS_REPORT = Packer(mav.MAVLink_ekf_status_report_message)
+DISTANCE_SENSOR = Packer(mav.MAVLink_distance_sensor_message)
+RANGEFINDER = Packer(mav.MAVLink_rangefinder_message)
+SERVO_OUTPUT_RAW = Packer(mav.MAVLink_servo_output_raw_message)
+SYSTEM_TIME = Packer(mav.MAVLink_system_time_message)
+AUTOPILOT_VERSION = Packer(mav.MAVLink_autopilot_version_message)
+HOME_POSITION = Packer(mav.MAVLink_home_position_message)
+NAMED_VALUE_FLOAT = Packer(mav.MAVLink_named_value_float_message)
+
+
 class Geo:
     """Flat-earth conversion between local NED metres and lat/lon, as ArduPilot's Location."""
 
@@ -89,13 +109,13 @@ class Telemetry:
 
     def __init__(self, sim: Simulator) -> None:
         self.sim = sim
-        self._cache: dict[int, mav.MAVLink_message] = {}
+        self._cache: dict[int, Outgoing] = {}
         self._cache_tick = -1
         self._range_rev = -1
         self._motor_map_rev = -1
         self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
         self._range = (0, 0, 0)
-        self.builders: dict[int, Callable[[], mav.MAVLink_message | None]] = {
+        self.builders: dict[int, Callable[[], Outgoing | None]] = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             mav.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
             mav.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
@@ -112,7 +132,7 @@ class Telemetry:
             mav.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
         }
 
-    def build(self, msgid: int) -> mav.MAVLink_message | None:
+    def build(self, msgid: int) -> Outgoing | None:
         """The message for `msgid` now (None: not available, e.g. no EKF origin yet)."""
         sim = self.sim
         if self._cache_tick != sim.ticks:
@@ -130,9 +150,9 @@ class Telemetry:
 
     # --- builders ----------------------------------------------------------------------------
 
-    def heartbeat(self) -> mav.MAVLink_message:
+    def heartbeat(self) -> Outgoing:
         ap = self.sim.autopilot
-        return mav.MAVLink_heartbeat_message(
+        return HEARTBEAT(
             mav.MAV_TYPE_GROUND_ROVER,
             mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
             ap.base_mode(),
@@ -141,9 +161,9 @@ class Telemetry:
             3,
         )
 
-    def sys_status(self) -> mav.MAVLink_message:
+    def sys_status(self) -> Outgoing:
         b = self.sim.battery
-        return mav.MAVLink_sys_status_message(
+        return SYS_STATUS(
             _SENSORS,
             _SENSORS,
             _SENSORS,
@@ -159,11 +179,11 @@ class Telemetry:
             0,
         )
 
-    def battery_status(self) -> mav.MAVLink_message:
+    def battery_status(self) -> Outgoing:
         b = self.sim.battery
         cells = [UINT16_MAX] * 10
         cells[0] = min(UINT16_MAX - 1, round(b.voltage * 1000.0))
-        return mav.MAVLink_battery_status_message(
+        return BATTERY_STATUS(
             0,
             mav.MAV_BATTERY_FUNCTION_UNKNOWN,
             mav.MAV_BATTERY_TYPE_UNKNOWN,  # what ArduPilot reports for an analog monitor
@@ -180,17 +200,17 @@ class Telemetry:
             0,
         )
 
-    def attitude(self) -> mav.MAVLink_message:
+    def attitude(self) -> Outgoing:
         body = self.sim.body
         yaw = (body.heading + math.pi) % math.tau - math.pi
-        return mav.MAVLink_attitude_message(self._ms(), 0.0, 0.0, yaw, 0.0, 0.0, body.turn_rate)
+        return ATTITUDE(self._ms(), 0.0, 0.0, yaw, 0.0, 0.0, body.turn_rate)
 
-    def vfr_hud(self) -> mav.MAVLink_message:
+    def vfr_hud(self) -> Outgoing:
         sim = self.sim
         body = sim.body
         speed = abs(body.speed)
         throttle = round(100.0 * sim.autopilot.speed_demand / sim.cfg.rover.max_speed_mps)
-        return mav.MAVLink_vfr_hud_message(
+        return VFR_HUD(
             speed,
             speed,
             int(body.heading_deg) % 360,
@@ -199,33 +219,33 @@ class Telemetry:
             0.0,
         )
 
-    def global_position_int(self) -> mav.MAVLink_message:
+    def global_position_int(self) -> Outgoing:
         sim = self.sim
         body = sim.body
         vx = body.speed * math.cos(body.heading)
         vy = body.speed * math.sin(body.heading)
         hdg = round(body.heading_deg * 100.0) % 36000
         if not sim.ekf_ready:
-            return mav.MAVLink_global_position_int_message(self._ms(), 0, 0, 0, 0, 0, 0, 0, hdg)
+            return GLOBAL_POSITION_INT(self._ms(), 0, 0, 0, 0, 0, 0, 0, hdg)
         lat, lon = sim.geo.to_global(body.x, body.y)
-        return mav.MAVLink_global_position_int_message(
+        return GLOBAL_POSITION_INT(
             self._ms(), lat, lon, sim.geo.alt_mm, 0, round(vx * 100.0), round(vy * 100.0), 0, hdg
         )
 
-    def local_position_ned(self) -> mav.MAVLink_message | None:
+    def local_position_ned(self) -> Outgoing | None:
         sim = self.sim
         if not sim.ekf_ready:
             return None
         body = sim.body
         vx = body.speed * math.cos(body.heading)
         vy = body.speed * math.sin(body.heading)
-        return mav.MAVLink_local_position_ned_message(self._ms(), body.x, body.y, 0.0, vx, vy, 0.0)
+        return LOCAL_POSITION_NED(self._ms(), body.x, body.y, 0.0, vx, vy, 0.0)
 
-    def ekf_status_report(self) -> mav.MAVLink_message:
+    def ekf_status_report(self) -> Outgoing:
         ready = self.sim.ekf_ready
         var = 0.02 if ready else 1.0
         flags = EKF_FLAGS_READY if ready else EKF_FLAGS_WARMUP
-        return mav.MAVLink_ekf_status_report_message(flags, var, var, var, var, 0.0, 0.0)
+        return EKF_STATUS_REPORT(flags, var, var, var, var, 0.0, 0.0)
 
     def _range_limits_cm(self) -> tuple[int, int, int]:
         """(min cm, max cm, orientation) from RNGFND1_*, re-read only after a PARAM_SET."""
@@ -239,14 +259,14 @@ class Telemetry:
             )
         return self._range
 
-    def distance_sensor(self) -> mav.MAVLink_message:
+    def distance_sensor(self) -> Outgoing:
         """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range."""
         sim = self.sim
         rf = sim.cfg.rangefinder
         lo, hi, orient = self._range_limits_cm()
         cm = sim.range_cm
         current = rf.no_echo_cm if cm is None or cm > hi else max(lo, cm)
-        return mav.MAVLink_distance_sensor_message(
+        return DISTANCE_SENSOR(
             self._ms(),
             lo,
             hi,
@@ -261,20 +281,18 @@ class Telemetry:
             0,
         )
 
-    def rangefinder(self) -> mav.MAVLink_message:
+    def rangefinder(self) -> Outgoing:
         sim = self.sim
         lo, hi, _ = self._range_limits_cm()
         cm = sim.range_cm
         current = sim.cfg.rangefinder.no_echo_cm if cm is None or cm > hi else max(lo, cm)
-        return mav.MAVLink_rangefinder_message(current / 100.0, 0.0)
+        return RANGEFINDER(current / 100.0, 0.0)
 
-    def servo_output_raw(self) -> mav.MAVLink_message:
+    def servo_output_raw(self) -> Outgoing:
         """SERVO_OUTPUT_RAW: commanded PWM, not positions; 0 on outputs never used."""
         sim = self.sim
         pwm = self.motor_pwm()
-        return mav.MAVLink_servo_output_raw_message(
-            round(sim.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:16]
-        )
+        return SERVO_OUTPUT_RAW(round(sim.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:16])
 
     def _motor_map(self) -> list[tuple[int, int, float, float, float]]:
         """(output index, function, trim, +span, -span) of motor outputs, per param revision."""
@@ -310,14 +328,14 @@ class Telemetry:
             out[i] = round(trim + x * (up if x > 0 else down))
         return out
 
-    def system_time(self) -> mav.MAVLink_message:
+    def system_time(self) -> Outgoing:
         sim = self.sim
         unix_us = round((sim.cfg.sim.epoch_unix_s + sim.time_s) * 1e6)
-        return mav.MAVLink_system_time_message(unix_us, self._ms())
+        return SYSTEM_TIME(unix_us, self._ms())
 
-    def autopilot_version(self) -> mav.MAVLink_message:
+    def autopilot_version(self) -> Outgoing:
         sysid = self.sim.cfg.identity.sysid
-        return mav.MAVLink_autopilot_version_message(
+        return AUTOPILOT_VERSION(
             CAPABILITIES,
             FLIGHT_SW_VERSION,
             0,
@@ -332,12 +350,12 @@ class Telemetry:
             [0] * 18,
         )
 
-    def home_position(self) -> mav.MAVLink_message | None:
+    def home_position(self) -> Outgoing | None:
         sim = self.sim
         if not sim.ekf_ready:
             return None
         hx, hy = sim.autopilot.home_xy
         lat, lon = sim.geo.to_global(hx, hy)
-        return mav.MAVLink_home_position_message(
+        return HOME_POSITION(
             lat, lon, sim.geo.alt_mm, hx, hy, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0
         )

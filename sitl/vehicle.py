@@ -133,6 +133,15 @@ class Battery:
         self._ocv_charge = self.charge
         self._ocv_v = self._open_circuit()
         self.voltage = self._ocv_v - self.current_a * cfg.internal_resistance_ohm
+        # the per-tick figures, read as plain attributes
+        self._idle_a = cfg.idle_current_a
+        self._a_per_mps = cfg.drive_current_a_per_mps
+        self._a_per_dps = cfg.turn_current_a_per_dps
+        self._servo_a = cfg.servo_current_a
+        self._resistance = cfg.internal_resistance_ohm
+        self._drain_current = self._drain_dt = math.nan  # no tick yet: worked out on the first
+        self._used_mah = 0.0
+        self._used_charge = 0.0
 
     def _open_circuit(self) -> float:
         soc, ocv = self._soc, self._ocv
@@ -147,18 +156,23 @@ class Battery:
 
     def step(self, dt: float, speed: float, turn_rate: float, servo_moving: bool) -> None:
         """Draw this tick's current: drain the charge, sag the voltage."""
-        cfg = self.cfg
         current = (
-            cfg.idle_current_a
-            + cfg.drive_current_a_per_mps * abs(speed)
-            + cfg.turn_current_a_per_dps * abs(math.degrees(turn_rate))
-            + (cfg.servo_current_a if servo_moving else 0.0)
+            self._idle_a
+            + self._a_per_mps * abs(speed)
+            + self._a_per_dps * abs(math.degrees(turn_rate))
+            + (self._servo_a if servo_moving else 0.0)
         )
-        used_mah = current * dt / 3.6
-        self.consumed_mah += used_mah
-        self.charge = max(0.0, self.charge - used_mah / cfg.capacity_mah)
+        if current != self._drain_current or dt != self._drain_dt:
+            # the same current as last tick drains the same charge: worked out once
+            self._drain_current, self._drain_dt = current, dt
+            self._used_mah = current * dt / 3.6
+            self._used_charge = self._used_mah / self.cfg.capacity_mah
+        self.consumed_mah += self._used_mah
+        charge = self.charge - self._used_charge
+        self.charge = charge = charge if charge > 0.0 else 0.0  # max(0.0, charge), exactly
         self.current_a = current
-        if abs(self.charge - self._ocv_charge) > _OCV_RESOLUTION:
-            self._ocv_charge = self.charge
+        if abs(charge - self._ocv_charge) > _OCV_RESOLUTION:
+            self._ocv_charge = charge
             self._ocv_v = self._open_circuit()
-        self.voltage = max(0.0, self._ocv_v - current * cfg.internal_resistance_ohm)
+        voltage = self._ocv_v - current * self._resistance
+        self.voltage = voltage if voltage > 0.0 else 0.0

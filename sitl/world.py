@@ -10,6 +10,7 @@ than vectorisation for a dozen obstacles.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 
@@ -73,6 +74,7 @@ class Arena:
 Obstacle = Circle | Box | Wall
 
 _EPS = 1e-12
+_REACH_SLACK = 1.0 + 1e-9  # far above the few ulps by which |den| can exceed a segment's length
 
 
 class World:
@@ -104,6 +106,8 @@ class World:
         for ob in obstacles:
             if isinstance(ob, Wall) and ob.transparent:
                 self._segments.append((ob.x1, ob.y1, ob.x2 - ob.x1, ob.y2 - ob.y1))
+        # per segment: its length, enlarged past any rounding of the ray tests' denominators
+        self._segment_reach = [math.hypot(ex, ey) * _REACH_SLACK for _, _, ex, ey in self._segments]
         # contact tests: obstacle segments with a bounding circle (mid x, mid y, half length)
         self._contact_segments = [
             (sx, sy, ex, ey, sx + ex / 2, sy + ey / 2, math.hypot(ex, ey) / 2, ex * ex + ey * ey)
@@ -124,33 +128,50 @@ class World:
 
     def ray_distance(self, ox: float, oy: float, bearing_rad: float, max_m: float) -> float:
         """Distance from (ox, oy) along `bearing_rad` to the first surface; inf beyond max_m."""
-        dx, dy = math.cos(bearing_rad), math.sin(bearing_rad)
+        return self.cone_distance(ox, oy, (bearing_rad,), max_m)
+
+    def cone_distance(
+        self, ox: float, oy: float, bearings_rad: Sequence[float], max_m: float
+    ) -> float:
+        """The nearest surface along any of the rays from (ox, oy); inf beyond max_m.
+
+        Exactly min(ray_distance(...) for each bearing): every ray's hit is computed with the
+        same float operations; what the rays share (the offsets to each obstacle) is computed
+        once, and one running best serves them all, since only the minimum is wanted."""
+        dirs = [(math.cos(b), math.sin(b)) for b in bearings_rad]
         best = max_m
         hit = False
         for cx, cy, r in self._circles:
             fx, fy = ox - cx, oy - cy
-            b = fx * dx + fy * dy
             c = fx * fx + fy * fy - r * r
-            disc = b * b - c
-            if disc < 0.0:
-                continue
-            sq = math.sqrt(disc)
-            t = -b - sq
-            if t < 0.0:
-                t = -b + sq if c < 0.0 else -1.0  # inside the circle: hit the far side
-            if 0.0 <= t < best:
-                best, hit = t, True
-        for sx, sy, ex, ey in self._segments:
-            den = dx * ey - dy * ex
-            if -_EPS < den < _EPS:
-                continue
+            for dx, dy in dirs:
+                b = fx * dx + fy * dy
+                disc = b * b - c
+                if disc < 0.0:
+                    continue
+                sq = math.sqrt(disc)
+                t = -b - sq
+                if t < 0.0:
+                    t = -b + sq if c < 0.0 else -1.0  # inside the circle: hit the far side
+                if 0.0 <= t < best:
+                    best, hit = t, True
+        for (sx, sy, ex, ey), reach in zip(self._segments, self._segment_reach, strict=True):
             qx, qy = sx - ox, sy - oy
-            t = (qx * ey - qy * ex) / den
-            if t < 0.0 or t >= best:
+            along = qx * ey - qy * ex  # t's numerator: the same for every ray
+            if not -best * reach < along < best * reach:
+                # the segment's line is at least `best` away (|along| = distance x length, and
+                # |den| <= length): every ray's |t| >= best, so none could be accepted below
                 continue
-            u = (qx * dy - qy * dx) / den
-            if 0.0 <= u <= 1.0:
-                best, hit = t, True
+            for dx, dy in dirs:
+                den = dx * ey - dy * ex
+                if -_EPS < den < _EPS:
+                    continue
+                t = along / den
+                if t < 0.0 or t >= best:
+                    continue
+                u = (qx * dy - qy * dx) / den
+                if 0.0 <= u <= 1.0:
+                    best, hit = t, True
         return best if hit else math.inf
 
     def line_blocked(self, ax: float, ay: float, bx: float, by: float) -> bool:
