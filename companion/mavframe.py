@@ -57,42 +57,13 @@ _IMMUTABLE = (int, float, str, bytes, type(None))
 _ABSENT = object()
 
 
-class _Strings:
-    """What the constructor makes of one string field, remembered per raw value.
-
-    pymavlink's constructors keep a char[] field both raw (`_name_raw`) and decoded
-    (`name`); which attributes and how is found by probing the real constructor, and each
-    distinct raw value is run through it once.
-    """
-
-    __slots__ = ("args", "cls", "index", "keys", "memo", "tip")
-
-    def __init__(self, cls: type, args: list[Any], index: int, tip: int, keys: tuple) -> None:
-        self.cls, self.args, self.index, self.tip, self.keys = cls, args, index, tip, keys
-        self.memo: dict[bytes, tuple[tuple[str, Any], ...]] = {}
-
-    def derived(self, raw: bytes) -> tuple[tuple[str, Any], ...]:
-        """The (attribute, value) pairs the constructor sets for the unpacked `raw`."""
-        try:
-            return self.memo[raw]
-        except KeyError:
-            pass
-        args = list(self.args)
-        args[self.index] = raw.rstrip(b"\x00")  # as decode() terminates strings
-        made = vars(self.cls(*args))
-        pairs = tuple((k, made[k]) for k in self.keys)
-        if len(self.memo) >= _STRING_MEMO_MAX:
-            self.memo.clear()
-        self.memo[raw] = pairs
-        return pairs
-
-
 class _Plan:
     """How one message type's unpacked payload becomes the object decode() returns."""
 
     __slots__ = (
-        "arrays", "cls", "crc_extra", "direct", "fields", "names", "scalar_get",
-        "scalar_names", "size", "strings", "template", "unpack", "unpack_from",
+        "args", "arrays", "cls", "crc_extra", "direct", "fields", "names", "scalar_get",
+        "scalar_names", "size", "template", "templates", "text_key", "text_tips", "unpack",
+        "unpack_from",
     )  # fmt: skip
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
@@ -106,12 +77,13 @@ class _Plan:
         order, lengths = cls.orders, cls.lengths
         picks = [(sum(lengths[: order[i]]), lengths[order[i]]) for i in range(len(order))]
         self.fields = _picker(picks, sample)
-        args = self.fields(sample)
-        for i, v in enumerate(args):
-            if isinstance(v, bytes):
-                args[i] = v.rstrip(b"\x00")
-        text = [i for i, v in enumerate(args) if isinstance(v, bytes)]
-        self.template, self.strings = _template(cls, self.names, args, text, picks)
+        self.args = _terminated(self.fields(sample))
+        text = [i for i, v in enumerate(self.args) if isinstance(v, bytes)]
+        # where the string fields sit in the unpacked tuple (their templates: see template_for)
+        self.text_tips = tuple(picks[i][0] for i in text)
+        self.text_key = operator.itemgetter(*self.text_tips) if text else None
+        self.templates: dict[Any, dict[str, Any]] = {}  # by string value(s)
+        self.template = _template(cls, self.names, self.args, text)
         # no arrays, no strings: the unpacked tuple maps straight onto the field names
         self.direct: tuple[str, ...] | None = None
         if self.template is not None and not text and sum(lengths) == len(lengths):
@@ -119,26 +91,41 @@ class _Plan:
             for i, name in enumerate(self.names):
                 wire[order[i]] = name
             self.direct = tuple(wire)
-        # otherwise: scalars by position, arrays as lists, strings through `strings`
+        # otherwise: scalars by position, arrays as lists, strings from the template
         skip = set(text)
         scalars = [(self.names[i], tip) for i, (tip, n) in enumerate(picks)
                    if n == 1 and i not in skip]  # fmt: skip
         self.scalar_names = tuple(name for name, _ in scalars)
-        tips = [tip for _, tip in scalars]
-        self.scalar_get = _getter(tips)
+        self.scalar_get = _getter([tip for _, tip in scalars])
         self.arrays = tuple(
             (self.names[i], tip, tip + n)
             for i, (tip, n) in enumerate(picks)
             if n > 1 and i not in skip
         )
 
-    def fill(self, state: dict[str, Any], t: tuple[Any, ...]) -> None:
-        """Set the fields (and string-derived attributes) from the unpacked tuple `t`."""
-        state.update(zip(self.scalar_names, self.scalar_get(t), strict=True))
-        for name, a, b in self.arrays:
-            state[name] = list(t[a:b])
-        for field in self.strings:
-            state.update(field.derived(t[field.tip]))
+    def template_for(self, t: tuple[Any, ...]) -> dict[str, Any]:
+        """The instance dict for a message with these string values: what the constructor
+        makes of them (raw and decoded copies), run once per distinct set of values."""
+        key = self.text_key(t)
+        try:
+            return self.templates[key]
+        except KeyError:
+            pass
+        args = list(self.args)
+        raws = iter(key if len(self.text_tips) > 1 else (key,))
+        for i, v in enumerate(args):
+            if isinstance(v, bytes):
+                args[i] = next(raws).rstrip(b"\x00")  # as decode() terminates strings
+        template = dict(vars(self.cls(*args)))
+        if len(self.templates) >= _STRING_MEMO_MAX:
+            self.templates.clear()
+        self.templates[key] = template
+        return template
+
+
+def _terminated(args: list[Any]) -> list[Any]:
+    """Constructor arguments with strings cut at their NULs, as decode() passes them."""
+    return [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in args]
 
 
 def _getter(tips: list[int]) -> Callable[[tuple], tuple]:
@@ -152,37 +139,39 @@ def _getter(tips: list[int]) -> Callable[[tuple], tuple]:
 
 
 def _template(
-    cls: type, names: tuple[str, ...], args: list[Any], text: list[int], picks: list
-) -> tuple[dict[str, Any] | None, tuple[_Strings, ...]]:
-    """The instance dict a message starts from (every attribute the constructor and decode()
-    set, in their order) and the string fields' helpers; (None, ()) when the constructor
-    does more than store its arguments, so it must run for every message."""
+    cls: type, names: tuple[str, ...], args: list[Any], text: list[int]
+) -> dict[str, Any] | None:
+    """The instance dict a message starts from: every attribute the constructor sets, in its
+    order (decode() sets its own afterwards). None when the constructor does more than store
+    its arguments (and keep string fields raw and decoded), so it must run for every message.
+    """
     made = vars(cls(*args))
     plain = set(made) - set(names)
-    strings = []
-    for i in text:
+    for i in text:  # a string field: what the constructor derives from it, and only that
         probe = list(args)
         probe[i] = _PROBE
-        changed = {k for k, v in vars(cls(*probe)).items() if made.get(k, _ABSENT) != v}
+        changed = {
+            k
+            for k, v in vars(cls(*probe)).items()
+            if k not in _DECODE_SETS and made.get(k, _ABSENT) != v
+        }  # (what decode() sets is replaced anyway; a new _header object differs by identity)
         if names[i] not in changed or changed - plain - {names[i]}:
-            return None, ()
+            return None
         plain -= changed
-        strings.append(_Strings(cls, args, i, picks[i][0], tuple(k for k in made if k in changed)))
-    derived = {k for s in strings for k in s.keys}
-    if plain != _PLAIN_ATTRIBUTES - derived:
-        return None, ()
+    if plain != _PLAIN_ATTRIBUTES:
+        return None
     if any(
         (type(made[n]) is not type(a) or made[n] != a)
         for i, (n, a) in enumerate(zip(names, args, strict=True))
         if i not in text
     ):
-        return None, ()
+        return None
     class_values = [v for klass in cls.__mro__ for v in vars(klass).values()]
     for k in plain - set(_DECODE_SETS):
         v = made[k]
         if not isinstance(v, _IMMUTABLE) and not any(v is c for c in class_values):
-            return None, ()  # a fresh mutable object per instance: cannot be shared
-    return dict(made), tuple(strings)
+            return None  # a fresh mutable object per instance: cannot be shared
+    return dict(made)
 
 
 def _picker(picks: list[tuple[int, int]], sample: tuple[Any, ...]) -> Callable[[tuple], list]:
@@ -245,15 +234,17 @@ class FastDecoder:
         else:
             # the instance pymavlink's constructor would build, without running it per message
             msg = object.__new__(plan.cls)
-            state = template.copy()
             if plan.direct is not None:
+                state = template.copy()
                 state.update(zip(plan.direct, t, strict=True))
             else:
-                plan.fill(state, t)
+                state = (plan.template_for(t) if plan.text_tips else template).copy()
+                state.update(zip(plan.scalar_names, plan.scalar_get(t), strict=True))
+                for name, a, b in plan.arrays:
+                    state[name] = list(t[a:b])
             msg.__dict__ = state
-        # what decode() sets after construction: buffers, CRC, header
+        # what decode() sets after construction (_signed: False, as the constructor left it)
         buf = bytearray(frame)
-        state["_signed"] = False
         state["_msgbuf"] = buf
         state["_payload"] = buf[_PAYLOAD_FROM:-2]
         state["_crc"] = crc
@@ -263,11 +254,10 @@ class FastDecoder:
 
 def _construct(plan: _Plan, t: tuple[Any, ...]) -> mavlink.MAVLink_message:
     """Run the message's own constructor (for types whose constructor transforms fields)."""
-    args = plan.fields(t)
-    for i, v in enumerate(args):
-        if isinstance(v, bytes):
-            args[i] = v.rstrip(b"\x00")
+    args = _terminated(plan.fields(t))
     try:
-        return plan.cls(*args)
+        msg = plan.cls(*args)
     except Exception as exc:  # as pymavlink's decode() reports constructor failures
         raise mavlink.MAVError(f"Unable to instantiate {plan.cls.__name__}: {exc}") from None
+    msg._signed = False  # as decode() sets it
+    return msg
