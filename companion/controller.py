@@ -317,7 +317,8 @@ class _Run:
         arrived, between two polls) waits for the next message. Once yes, always yes."""
         if self.stop_after_messages is not None:
             return True
-        consumed = self.messages_consumed()
+        link = self.vehicle.link  # messages_consumed(), inline: polled after every message
+        consumed = self._earlier_received + link.counters.received - link.queued
         if not self._stop_source() or consumed == self._no_stop_at:
             self._no_stop_at = consumed
             return False

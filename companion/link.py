@@ -248,11 +248,12 @@ class Link(ABC):
             return
         ident = self.identity
         tsys, tcomp = ident.target_sysid, ident.target_compid
+        take = self._take
         for msg, frame in self._split(buf):
             if frame is None:
                 self._accept(msg)  # pymavlink's parse: BAD_DATA, unknown, MAVLink1, signed
             elif frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
-                self._take(msg, frame)
+                take(msg, frame)
             else:
                 self._foreign(msg)
 
@@ -495,39 +496,52 @@ class VirtualLink(Link):
         would make the number of simulated ticks per call depend on CPU speed. Instead each
         call advances at most one transport wait (<= `timeout_s` of simulated time).
         """
-        if self._pending:
-            return self._pending.popleft()
-        data = self._read()
+        pending = self._pending
+        if pending:
+            return pending.popleft()
+        transport = self._transport  # called directly: this runs for every simulator tick
+        try:
+            data = transport.read()
+        except ConnectionError as exc:
+            raise _lost(exc) from exc
         if data:
             self._feed(data)
-            if self._pending:
-                return self._pending.popleft()
-        self._wait(timeout_s)
-        data = self._read()
+            if pending:
+                return pending.popleft()
+        try:
+            transport.wait(timeout_s)
+            data = transport.read()
+        except ConnectionError as exc:
+            raise _lost(exc) from exc
         if data:
             self._feed(data)
-        return self._pending.popleft() if self._pending else None
+        return pending.popleft() if pending else None
 
     def _write(self, data: bytes) -> None:
         try:
             self._transport.write(data)
         except ConnectionError as exc:
-            raise LinkLost(f"virtual link: {exc}") from exc
+            raise _lost(exc) from exc
 
     def _read(self) -> bytes:
         try:
             return self._transport.read()
         except ConnectionError as exc:
-            raise LinkLost(f"virtual link: {exc}") from exc
+            raise _lost(exc) from exc
 
     def _wait(self, timeout_s: float) -> None:
         try:
             self._transport.wait(timeout_s)
         except ConnectionError as exc:
-            raise LinkLost(f"virtual link: {exc}") from exc
+            raise _lost(exc) from exc
 
     def _close(self) -> None:
         self._transport.close()
+
+
+def _lost(exc: ConnectionError) -> LinkLost:
+    """The in-process transport's ConnectionError, as the link reports it."""
+    return LinkLost(f"virtual link: {exc}")
 
 
 def _split_serial(url: str) -> tuple[str, int]:

@@ -238,7 +238,9 @@ class FastDecoder:
                 state = template.copy()
                 state.update(zip(plan.direct, t, strict=True))
             else:
-                state = (plan.template_for(t) if plan.text_tips else template).copy()
+                if plan.text_key is not None:
+                    template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
+                state = template.copy()
                 state.update(zip(plan.scalar_names, plan.scalar_get(t), strict=True))
                 for name, a, b in plan.arrays:
                     state[name] = list(t[a:b])

@@ -169,6 +169,15 @@ class RunRecord:
 
 def _finite(obj: Any) -> Any:
     """Replace NaN/inf (never valid in JSON) by None, recursively."""
+    kind = type(obj)
+    if kind in _LEAVES:  # the common cases first, by exact type (an update line has ~200)
+        return obj
+    if kind is float:
+        return obj if math.isfinite(obj) else None
+    if kind is dict:
+        return {k if type(k) is str else str(k): _finite(v) for k, v in obj.items()}
+    if kind is list or kind is tuple:
+        return [_finite(v) for v in obj]
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
@@ -176,3 +185,6 @@ def _finite(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [_finite(v) for v in obj]
     return obj
+
+
+_LEAVES = frozenset({str, int, bool, type(None)})

@@ -45,7 +45,9 @@ _TWO_PI = 2 * math.pi
 
 def _attitude_sane(msg: Any) -> bool:
     """Finite angles within one turn (a NaN yaw would become a NaN setpoint)."""
-    return all(math.isfinite(a) and abs(a) <= _TWO_PI for a in (msg.roll, msg.pitch, msg.yaw))
+    roll, pitch, yaw = msg.roll, msg.pitch, msg.yaw
+    # (abs(NaN) <= x is False, abs(inf) <= x is False: the comparison alone rules them out)
+    return abs(roll) <= _TWO_PI and abs(pitch) <= _TWO_PI and abs(yaw) <= _TWO_PI
 
 
 def _hud_sane(msg: Any) -> bool:
@@ -186,18 +188,14 @@ class Vehicle:
         route = self._routes.get(mtype)
         for handler in self._route(mtype) if route is None else route:
             handler(msg)
-        if self._keepalive_due():
-            self._send_setpoint()
-        return msg
-
-    def _keepalive_due(self) -> bool:
-        """In control with a setpoint whose re-send is due by the vehicle clock."""
-        return (
+        if (
             self.in_control
             and self.setpoint is not None
             and self.time_s is not None
             and self.time_s >= self._next_keepalive
-        )
+        ):
+            self._send_setpoint()  # the keep-alive is due by the vehicle clock
+        return msg
 
     def _route(self, mtype: str) -> tuple[Callable[[Any], None], ...]:
         """Who handles a message type, in order: the facade's handler, then the sensors'."""
