@@ -246,16 +246,7 @@ class Link(ABC):
             for msg in mav.parse_buffer(buf) or ():
                 self._accept(msg)
             return
-        ident = self.identity
-        tsys, tcomp = ident.target_sysid, ident.target_compid
-        take = self._take
-        for msg, frame in self._split(buf):
-            if frame is None:
-                self._accept(msg)  # pymavlink's parse: BAD_DATA, unknown, MAVLink1, signed
-            elif frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
-                take(msg, frame)
-            else:
-                self._foreign(msg)
+        self._split(buf)
 
     def _accept(self, msg: Any) -> None:
         """Sort one message of pymavlink's parser: bad, unknown, foreign, or ours."""
@@ -290,20 +281,22 @@ class Link(ABC):
             self.recorder.write_packet(bytes(frame))
         self._pending.append(msg)
 
-    def _split(self, buf: bytes) -> list[tuple[Any, bytes | None]]:
-        """The messages in `buf`, exactly as pymavlink's parse_buffer returns them, faster;
-        each with its frame when decoded here (None when pymavlink's parser made it).
+    def _split(self, buf: bytes) -> None:
+        """Sort the messages in `buf` as they come, exactly as `_accept` would sort what
+        pymavlink's parse_buffer returns for it, faster.
 
         Frames are split by magic and length. Unsigned MAVLink2 frames of known ids are
-        decoded whole by companion.mavframe (CRC checked). Anything else (MAVLink1, signed,
-        unknown id, bad CRC or flags, a run of junk bytes) goes to pymavlink's parser alone,
-        exactly the bytes it would consume for it, so its BAD_DATA, MAVLink_unknown and
-        signature bookkeeping stay its own and its buffer is empty between calls. An
-        incomplete frame at the end waits in `_rx` for the next read, as in pymavlink's buffer.
+        decoded whole by companion.mavframe (CRC checked) and sorted by their header bytes.
+        Anything else (MAVLink1, signed, unknown id, bad CRC or flags, a run of junk bytes)
+        goes to pymavlink's parser alone, exactly the bytes it would consume for it, so its
+        BAD_DATA, MAVLink_unknown and signature bookkeeping stay its own and its buffer is
+        empty between calls. An incomplete frame at the end waits in `_rx` for the next read,
+        as in pymavlink's buffer.
         """
         mav = self.mav
         decode = _DECODER.decode
-        out: list[tuple[Any, bytes | None]] = []
+        take = self._take
+        tsys, tcomp = self.identity.target_sysid, self.identity.target_compid
         n = len(buf)
         i = fast_bytes = fast_count = 0
         while i < n:
@@ -328,7 +321,10 @@ class Link(ABC):
                     if msg is not None:
                         fast_bytes += end - i
                         fast_count += 1
-                        out.append((msg, frame))
+                        if frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
+                            take(msg, frame)
+                        else:
+                            self._foreign(msg)
                         i = end
                         continue
             else:
@@ -336,14 +332,13 @@ class Link(ABC):
                 end = found.start() if found else n
                 frame = buf[i:end]
             for msg in mav.parse_buffer(frame) or ():
-                out.append((msg, None))
+                self._accept(msg)
             i = end
         if i < n:
             self._rx = buf[i:]
         # pymavlink's own counters, as if it had parsed the fast frames too
         mav.total_bytes_received += fast_bytes
         mav.total_packets_received += fast_count
-        return out
 
     def _count_bad(self, msg: Any) -> None:
         if getattr(msg, "reason", "") == "Invalid signature":

@@ -1,9 +1,10 @@
-"""The Link's frame splitter returns what pymavlink's parse_buffer returns, byte for byte.
+"""The Link's frame splitter sorts exactly what pymavlink's parse_buffer returns, byte for byte.
 
 Random streams of good, foreign, MAVLink1, signed, unknown-id, CRC-damaged and bad-flag
-frames with junk between them, cut into random reads, go through `Link._split` and through a
-plain pymavlink parser; the messages (type, fields, header, buffer) and the parser's counters
-must be the same.
+frames with junk between them, cut into random reads, go through the Link and through a
+plain pymavlink parser; the accepted messages (type, fields, header, buffer), what was
+recorded, the link's counts of foreign, unknown and bad frames and the parser's counters
+must be what the plain parser's output, sorted by source, gives.
 """
 
 from __future__ import annotations
@@ -73,6 +74,29 @@ def _key(msg) -> tuple:
     return (msg.get_type(), bytes(msg.get_msgbuf()), repr(sorted(fields.items())), header)
 
 
+class _Sink:
+    def __init__(self) -> None:
+        self.packets: list[bytes] = []
+
+    def write_packet(self, data: bytes) -> None:
+        self.packets.append(bytes(data))
+
+
+def _sort(msgs: list) -> tuple[list, dict[str, int]]:
+    """pymavlink's messages as the link sorts them: the autopilot's (1/1), and counts."""
+    ours, counts = [], {"bad": 0, "unknown": 0, "foreign": 0}
+    for m in msgs:
+        if m.get_type() == "BAD_DATA":
+            counts["bad"] += 1
+        elif isinstance(m, mavlink.MAVLink_unknown):
+            counts["unknown"] += 1
+        elif (m.get_srcSystem(), m.get_srcComponent()) != (1, 1):
+            counts["foreign"] += 1
+        else:
+            ours.append(m)
+    return ours, counts
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_split_equals_pymavlink_parse_buffer(seed):
     rng = random.Random(seed)
@@ -83,15 +107,23 @@ def test_split_equals_pymavlink_parse_buffer(seed):
         n = rng.choice([1, 2, 7, 30, 200, 5000])
         reads.append(stream[i : i + n])
         i += n
-    link = _NoTransport()
+    sink = _Sink()
+    link = _NoTransport(recorder=sink)
     ref = mavlink.MAVLink(None)
     ref.robust_parsing = True
-    got, want = [], []
+    want = []
     for data in reads:
-        buf, link._rx = link._rx + data, b""
-        got.extend(m for m, _frame in link._split(buf))
+        link._feed(data)
         want.extend(ref.parse_buffer(data) or [])
-    assert [_key(m) for m in got] == [_key(m) for m in want]
+    ours, counts = _sort(want)
+    got = list(link._pending)
+    assert [_key(m) for m in got] == [_key(m) for m in ours]
+    assert sink.packets == [bytes(m.get_msgbuf()) for m in ours]
+    c = link.counters
+    assert (c.bad_frames, c.unknown_ignored, c.foreign_ignored) == (
+        counts["bad"], counts["unknown"], counts["foreign"],
+    )  # fmt: skip
+    assert c.received == len(ours) and c.bytes_received == len(stream)
     assert link.mav.total_packets_received == ref.total_packets_received
     assert link.mav.total_receive_errors == ref.total_receive_errors
     assert link.mav.signing.sig_count == ref.signing.sig_count
