@@ -72,6 +72,23 @@ def test_method_acts_validly(name: str) -> None:
     assert any(sector is not None for sector, _ in decisions)
 
 
+# the project options the indoor campaign measured (companion/humaq/defaults.toml), all on
+OPTIONS = {
+    "rewards": {"light_gain": "brightest", "speed_bonus": 50.0},
+    "ranks": {"dark_margin_counts": 6.0},
+    "arbiter": {"all_blocked": "clearest"},
+}
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_method_acts_validly_with_the_project_options(name: str) -> None:
+    humaq = {**OPTIONS, **SETTINGS[name].get("humaq", {})}
+    settings = {**SETTINGS[name], "humaq": humaq} if name != "phototaxis" else SETTINGS[name]
+    policy = build_policy(name, settings, seed=3)
+    decisions = _drive(policy, runs=2, steps=25, rule_one=name not in NO_RULE_ONE)
+    assert any(sector is not None for sector, _ in decisions)
+
+
 @pytest.mark.parametrize("name", LEARNERS)
 def test_learner_changes_its_tables(name: str) -> None:
     policy = build_policy(name, SETTINGS[name], seed=3)
