@@ -121,6 +121,19 @@ def _result(path: Path) -> dict[str, Any]:
     return data
 
 
+def _differences(a: Any, b: Any, path: str = "") -> list[str]:
+    """Where two JSON values differ, as dotted paths (so a report can say whose it is)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for key in sorted(set(a) | set(b)):
+            if key not in a or key not in b:
+                out.append(f"{path}{key} (only in {'new' if key in b else 'old'})")
+            else:
+                out.extend(_differences(a[key], b[key], f"{path}{key}."))
+        return out
+    return [] if a == b else [path.rstrip(".") or "(top)"]
+
+
 def compare_case(old: Path, new: Path) -> list[str]:
     """What differs between two case directories (empty: identical)."""
     diffs = []
@@ -136,8 +149,9 @@ def compare_case(old: Path, new: Path) -> list[str]:
     for name in ("qtables_initial.npz", "qtables_final.npz"):
         if _tables(o / name) != _tables(n / name):
             diffs.append(f"{name} differs")
-    if _run_json(o / "run.json") != _run_json(n / "run.json"):
-        diffs.append("run.json differs (wall-clock fields ignored)")
+    paths = _differences(_run_json(o / "run.json"), _run_json(n / "run.json"))
+    if paths:
+        diffs.append("run.json differs (wall-clock fields ignored) at " + ", ".join(paths[:5]))
     if _result(old / "result.json") != _result(new / "result.json"):
         diffs.append("run_once result differs (wall_s ignored)")
     return diffs
