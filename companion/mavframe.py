@@ -8,11 +8,14 @@ companion; companion never imports mission).
 `decode()` re-derives, on every call, facts that never change for a message type: whether it
 has array fields, where each field sits in the unpacked tuple, which fields are strings. Here
 those are worked out once per type from pymavlink's own metadata (`unpacker`, `orders`,
-`lengths`, `crc_extra`, `fieldnames`), and the instance gets the attributes pymavlink's
-constructor gives it (copied from one real instance per type) plus the fields, so the result
-is the object `decode()` returns: same class, fields, header, `_msgbuf`, `_payload`, `_crc`
-(tests/unit/test_tlog_reader_decode.py checks every message type). Nothing about MAVLink
-messages is defined here.
+`lengths`, `crc_extra`, `fieldnames`). Each message starts as a copy of a template: the
+instance dict pymavlink's constructor builds, taken from one real instance per type (per
+distinct value of its string fields, whose raw and decoded copies the constructor makes),
+and gets its numbers and arrays from the unpacked payload, so the result is the object
+`decode()` returns: same class, fields, header, `_msgbuf`, `_payload`, `_crc`
+(tests/unit/test_tlog_reader_decode.py checks every message type). A constructor that does
+more than that (none, as pymavlink generates them now) runs for every message instead.
+Nothing about MAVLink messages is defined here.
 
 Signed frames and ids the dialect does not know go through `decode()` itself (signature
 bookkeeping and `MAVLink_unknown` stay pymavlink's business).
@@ -51,7 +54,8 @@ _PLAIN_ATTRIBUTES = _plain_attributes()
 _DECODE_SETS = ("_signed", "_msgbuf", "_payload", "_crc", "_header")
 # a string-field probe: a value no zero payload holds, to see what the constructor derives
 _PROBE = b"probe"
-# distinct raw strings remembered per string field (names, param ids; texts vary more)
+# templates remembered per type with string fields (one per distinct name or param id;
+# STATUSTEXTs vary more: the memo starts afresh when full)
 _STRING_MEMO_MAX = 256
 _IMMUTABLE = (int, float, str, bytes, type(None))
 _ABSENT = object()
