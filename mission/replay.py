@@ -269,11 +269,15 @@ def _gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-def _still_clock() -> float:
-    """The replayed Vehicle's wall clock: it never moves. Wall time only drives the
-    heartbeat rate, the link-loss timer and the stall watchdog, none of which the recorded
-    decisions depend on; a replay paused on a loaded machine must not trip the watchdog."""
-    return 0.0
+# The replayed Vehicle's wall clock: it never moves (float() is 0.0, and a C call: the Vehicle
+# reads its wall clock twice per message). Wall time only drives the heartbeat rate, the
+# link-loss timer and the stall watchdog, none of which the recorded decisions depend on; a
+# replay paused on a loaded machine must not trip the watchdog.
+_still_clock: Callable[[], float] = float
+
+# No stop request (bool() is False, and a C call: the controller polls it at every message of
+# its waits).
+_never: Callable[[], bool] = bool
 
 
 def _no_sleep(_seconds: float) -> None:
@@ -313,14 +317,23 @@ class _LogTap:
         self._gen = self._incoming()
 
     def _incoming(self) -> Iterator[Any]:
-        add, keep = self.builder.add, self.outgoing.append
+        builder = self.builder
         companion, autopilot = self._companion, self._autopilot
+        # the telemetry takes a record from both ids as the companion's (TelemetryBuilder.add)
+        add_in = builder.add_outgoing if companion == autopilot else builder.add_incoming
+        add_out, add_other = builder.add_outgoing, builder.add_other
+        keep = self.outgoing.append
         for rec in self._reader:
-            add(rec)
-            if rec.source == autopilot:
-                yield rec.message
-            elif rec.source == companion:
+            source = rec.source
+            if source == autopilot:
+                msg = rec.message
+                add_in(msg)
+                yield msg
+            elif source == companion:
+                add_out(rec.message)
                 keep(rec.message)
+            else:
+                add_other()
 
     def has_messages(self) -> bool:
         """Whether the log holds any autopilot message (peeks at the first one)."""

@@ -12,8 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from companion.link import Identity, Link, LinkError, LinkLost, MAVLinkMessage
 from mission.replay_verify import NOT_COMPARED
@@ -23,9 +22,8 @@ class ReplayEnded(LinkLost):
     """Every recorded incoming message has been delivered."""
 
 
-@dataclass(frozen=True)
-class SentMessage:
-    """One message the replayed controller sent."""
+class SentMessage(NamedTuple):
+    """One message the replayed controller sent (a tuple: one is made per send)."""
 
     msg: MAVLinkMessage
     after_incoming: int  # how many recorded incoming messages had been delivered before it
@@ -33,6 +31,10 @@ class SentMessage:
 
 class ReplayLink(Link):
     """A Link over recorded incoming messages; see the module docstring."""
+
+    # `recv` hands out the next recorded message itself, never queues one; a plain 0, not
+    # Link's property, since the controller asks at every stop poll (messages_consumed)
+    queued = 0
 
     def __init__(
         self,
@@ -50,10 +52,23 @@ class ReplayLink(Link):
         self._losses = deque(link_losses)
         self._down = False
         self.reopened = 0
+        # `delivered` from which _check_loss has something to do (0 while the link is down,
+        # the next recorded loss's position, or never): recv and send test only this
+        self._check_at = math.inf
+        self._next_check()
+
+    def _next_check(self) -> None:
+        if self._down:
+            self._check_at = 0
+        elif self._losses:
+            self._check_at = self._losses[0].get("after_messages", math.inf)
+        else:
+            self._check_at = math.inf
 
     def recv(self, timeout_s: float) -> MAVLinkMessage | None:
         """The next recorded message; the wait is irrelevant (the log is all there)."""
-        self._check_loss(on_send=False)
+        if self.delivered >= self._check_at:
+            self._check_loss(on_send=False)
         msg = next(self._incoming, None)
         if msg is None:
             raise ReplayEnded(f"end of the recorded log after {self.delivered} messages")
@@ -71,17 +86,19 @@ class ReplayLink(Link):
         if on_send and not self._losses[0].get("on_send"):
             return  # the recorded sends at this point went out; the receive found the loss
         end = self._losses.popleft()
+        self._down = True
+        self._next_check()
         # queued by the recorded link but never handed out: in the log, not to be delivered
         for _ in range(int(end.get("skipped", 0))):
             if next(self._incoming, None) is None:
                 break
             self.delivered += 1
-        self._down = True
         raise LinkLost(f"replay: the recorded link was lost after {end['after_messages']} messages")
 
     def send(self, msg: MAVLinkMessage) -> None:
         """Encode like a live link (sequence numbers, signing) and keep the message."""
-        self._check_loss(on_send=True)
+        if self.delivered >= self._check_at:
+            self._check_loss(on_send=True)
         super().send(msg)
         self.sent.append(SentMessage(msg, self.delivered))
         if msg.get_type() not in NOT_COMPARED:
@@ -109,6 +126,7 @@ class ReplayLink(Link):
             self._losses.popleft()
             raise LinkError("replay: the recorded reconnect attempt failed to open here")
         self._down = False
+        self._next_check()
         self._closed = False
         self.reopened += 1
         return self

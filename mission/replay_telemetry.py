@@ -132,8 +132,23 @@ class _SweepBuilder:
             self._emit()
 
 
+# kinds of the sample events kept in log order (TelemetryBuilder._events)
+_LIGHT, _RANGE, _SERVO = 0, 1, 2
+
+
+class _DistanceReading:
+    """The DISTANCE_SENSOR fields the companion's Rangefinder reads, from a kept event."""
+
+    __slots__ = ("current_distance", "id", "max_distance", "time_boot_ms")
+
+
 class TelemetryBuilder:
-    """Collects `Telemetry` one record at a time, so replay reads the log in one pass."""
+    """Collects `Telemetry` one record at a time, so replay reads the log in one pass.
+
+    The two streams that make up most of a log (the 20 Hz LIGHT and DISTANCE_SENSOR) and the
+    head commands are only kept as raw events in log order while reading; `finish()` turns
+    them into the light and range series and the sweeps in one loop. Replay calls `add` for
+    every record while the controller waits, so the less it does the faster the pass."""
 
     def __init__(
         self, head: HeadSettings, companion: tuple[int, int], autopilot: tuple[int, int] = (1, 1)
@@ -142,56 +157,103 @@ class TelemetryBuilder:
         self.companion = companion
         self.autopilot = autopilot
         self.tel = Telemetry()
-        self._sweeps = _SweepBuilder(head)
         self._t = 0.0
         self._origin: tuple[float, float] | None = None
         self._have_local = False
         self._last_mode: tuple[str, bool] | None = None
-        # the companion's own reading of DISTANCE_SENSOR: "nothing seen" becomes max range
-        self._range = Rangefinder(head.rangefinder)
+        # (kind, vehicle time s, fields...) of light, range and head-servo events, in order
+        self._events: list[tuple[Any, ...]] = []
         self._incoming = {
             "LOCAL_POSITION_NED": self._local_position,
             "GLOBAL_POSITION_INT": self._global_position,
             "HEARTBEAT": self._heartbeat,
             "SYS_STATUS": self._sys_status,
-            "NAMED_VALUE_FLOAT": self._named_value,
-            "DISTANCE_SENSOR": self._distance,
             "COMMAND_ACK": self._ack,
             "STATUSTEXT": self._statustext,
         }
 
     def add(self, rec: TlogRecord) -> None:
         """Take one record: autopilot messages are incoming, the companion's outgoing."""
-        msg = rec.message
-        mtype = msg.get_type()
-        tel = self.tel
-        if rec.source == self.companion:
-            tel.outgoing += 1
-            if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
-                if int(msg.param1) == self.head.servo:
-                    tel.servo_commands.append((self._t, int(msg.param2)))
-                    self._sweeps.command(msg.param2)
-            elif mtype in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
-                tel.setpoints.append((self._t, mtype))
-            return
-        if rec.source != self.autopilot:
-            tel.other_sources += 1
-            return
-        tel.incoming += 1
+        source = rec.source
+        if source == self.companion:
+            self.add_outgoing(rec.message)
+        elif source == self.autopilot:
+            self.add_incoming(rec.message)
+        else:
+            self.add_other()
+
+    def add_other(self) -> None:
+        """A record from a system that is neither the autopilot nor the companion."""
+        self.tel.other_sources += 1
+
+    def add_incoming(self, msg: Any) -> None:
+        """A message from the autopilot (the caller has told the sources apart)."""
+        self.tel.incoming += 1
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is not None:
             self._t = boot_ms / _MS_PER_S
-            if tel.first_time_s is None:
-                tel.first_time_s = self._t
-            tel.last_time_s = self._t
-        handler = self._incoming.get(mtype)
-        if handler is not None:
-            handler(msg)
+            if self.tel.first_time_s is None:
+                self.tel.first_time_s = self._t
+        mtype = msg.get_type()
+        if mtype == "NAMED_VALUE_FLOAT":
+            self._events.append((_LIGHT, self._t, msg.name, msg.value))
+        elif mtype == "DISTANCE_SENSOR":
+            self._events.append(
+                (_RANGE, self._t, msg.id, msg.current_distance, msg.max_distance, boot_ms)
+            )
+        else:
+            handler = self._incoming.get(mtype)
+            if handler is not None:
+                handler(msg)
+
+    def add_outgoing(self, msg: Any) -> None:
+        """A message the companion sent."""
+        tel = self.tel
+        tel.outgoing += 1
+        mtype = msg.get_type()
+        if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
+            if int(msg.param1) == self.head.servo:
+                tel.servo_commands.append((self._t, int(msg.param2)))
+                self._events.append((_SERVO, self._t, msg.param2))
+        elif mtype in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
+            tel.setpoints.append((self._t, mtype))
 
     def finish(self) -> Telemetry:
-        self._sweeps.finish()
-        self.tel.sweeps = self._sweeps.sweeps
-        return self.tel
+        """The telemetry of everything added: light, range and sweeps from the kept events."""
+        tel = self.tel
+        if tel.first_time_s is not None:
+            tel.last_time_s = self._t
+        sweeps = _SweepBuilder(self.head)
+        rangefinder = Rangefinder(self.head.rangefinder)  # the companion's own reading
+        reading = _DistanceReading()
+        is_light: dict[Any, bool] = {}  # NAMED_VALUE_FLOAT name -> whether it is the light
+        for event in self._events:
+            kind, t = event[0], event[1]
+            if kind == _LIGHT:
+                name = event[2]
+                light = is_light.get(name)
+                if light is None:
+                    text = name.decode() if isinstance(name, bytes) else name
+                    light = is_light[name] = text.rstrip("\x00") == self.head.light_name
+                if light:
+                    value = float(event[3])
+                    tel.light.append((t, value))
+                    sweeps.light(t, value)
+            elif kind == _RANGE:
+                _, _, reading.id, reading.current_distance, reading.max_distance, ms = event
+                reading.time_boot_ms = ms
+                before = rangefinder.latest
+                rangefinder.on_distance_sensor(reading)
+                sample = rangefinder.latest
+                if sample is not None and sample is not before:
+                    tel.range_cm.append((t, sample.value))
+                    sweeps.range(t, sample.value)
+            else:
+                sweeps.command(event[2])
+        self._events = []
+        sweeps.finish()
+        tel.sweeps.extend(sweeps.sweeps)
+        return tel
 
     def _local_position(self, msg: Any) -> None:
         tel = self.tel
@@ -223,20 +285,6 @@ class TelemetryBuilder:
     def _sys_status(self, msg: Any) -> None:
         if msg.voltage_battery not in (0, _UNKNOWN_MV):
             self.tel.battery_v.append((self._t, msg.voltage_battery / _MV_PER_V))
-
-    def _named_value(self, msg: Any) -> None:
-        name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
-        if name.rstrip("\x00") == self.head.light_name:
-            self.tel.light.append((self._t, float(msg.value)))
-            self._sweeps.light(self._t, float(msg.value))
-
-    def _distance(self, msg: Any) -> None:
-        before = self._range.latest
-        self._range.on_distance_sensor(msg)
-        sample = self._range.latest
-        if sample is not None and sample is not before:
-            self.tel.range_cm.append((self._t, sample.value))
-            self._sweeps.range(self._t, sample.value)
 
     def _ack(self, msg: Any) -> None:
         self.tel.acks[(msg.command, msg.result)] += 1

@@ -24,6 +24,7 @@ import re
 import struct
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
@@ -34,6 +35,9 @@ from mission.replay_settings import ReaderSettings, load_settings
 
 TIMESTAMP_LEN = 8
 _TIMESTAMP = struct.Struct(">Q")
+# A record's timestamp and its MAVLink2 header up to the sender's ids, read in one call:
+# timestamp, magic, payload length, incompat flags, compat flags, sequence, sysid, compid.
+_RECORD_V2 = struct.Struct(">QBBBBBBB")
 _MAGIC_V1 = mavlink.PROTOCOL_MARKER_V1
 _MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 # Bytes around the payload: magic..msgid header plus the 2-byte CRC.
@@ -57,6 +61,11 @@ class TlogRecord(NamedTuple):
     message: mavlink.MAVLink_message
     source: tuple[int, int]  # (sysid, compid) of the sender, from the MAVLink header
     offset: int  # byte offset of the record (its timestamp) in the file
+
+
+# TlogRecord((ts, msg, source, offset)) without the Python-level __new__ of a NamedTuple:
+# the reader makes one per message
+_new_record = partial(tuple.__new__, TlogRecord)
 
 
 @dataclass(frozen=True)
@@ -186,19 +195,28 @@ class TlogReader:
         stats = self.stats
         wanted = self.msg_ids
         decode = self._decoder.decode
-        unpack_ts = _TIMESTAMP.unpack_from
+        unpack_record = _RECORD_V2.unpack_from
+        record_len = _RECORD_V2.size
+        unknown_type = mavlink.MAVLink_unknown
         frame_len = self._frame_len
         last_ts: int | None = None
         p = 0
         while p < size:
             m = p + TIMESTAMP_LEN
-            if m >= size:
+            source: tuple[int, int] | None = None
+            if p + record_len <= size:
+                ts, magic, length, incompat, _compat, _seq, sysid, compid = unpack_record(data, p)
+                if magic == _MAGIC_V2 and incompat == 0:
+                    n = length + _OVERHEAD_V2  # the common case: unsigned MAVLink2
+                    source = (sysid, compid)
+                else:
+                    n = frame_len(data, m, size)
+            elif m >= size:
                 stats.damage.append(Damage(p, size - p, "truncated"))
                 return
-            if data[m] == _MAGIC_V2 and m + 3 <= size and data[m + 2] == 0:
-                n = data[m + 1] + _OVERHEAD_V2  # the common case: unsigned MAVLink2
-            else:
+            else:  # too short for a whole record (the checks below say so)
                 n = frame_len(data, m, size)
+                (ts,) = _TIMESTAMP.unpack_from(data, p)
             if n == 0:
                 p = self._skip(data, p, size, last_ts, "no MAVLink frame")
                 continue
@@ -209,7 +227,6 @@ class TlogReader:
                 stats.damage.append(Damage(p, q - p, "truncated" if q == size else "bad length"))
                 p = q
                 continue
-            (ts,) = unpack_ts(data, p)
             if wanted is not None and _msg_id(data, m) not in wanted:
                 # not decoded, but its CRC still decides whether the reader is in step
                 _, ok = self._check(data, m, n)
@@ -223,8 +240,7 @@ class TlogReader:
             except mavlink.MAVError:
                 p = self._skip(data, p, size, last_ts, "bad CRC or payload")
                 continue
-            source = (msg._header.srcSystem, msg._header.srcComponent)
-            if isinstance(msg, mavlink.MAVLink_unknown):
+            if isinstance(msg, unknown_type):
                 # no CRC to check without the dialect: trust it only if a record follows it
                 nxt = m + n
                 if nxt < size and not (
@@ -238,10 +254,12 @@ class TlogReader:
                     stats.filtered += 1
                     p = nxt
                     continue
+            elif source is None:
+                source = (msg._header.srcSystem, msg._header.srcComponent)
             msg._timestamp = ts * 1e-6
             last_ts = ts
             stats.messages += 1
-            yield TlogRecord(ts, msg, source, p)
+            yield _new_record((ts, msg, source, p))
             p = m + n
 
 
