@@ -37,7 +37,6 @@ _SIGNING_TICKS_PER_S = 100_000
 _READ_CHUNK = 65536
 _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 _MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
-_KNOWN = mavlink.mavlink_map
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
 _SRC_AT, _COMP_AT = 5, 6  # a MAVLink2 frame's sysid and compid bytes
@@ -285,8 +284,9 @@ class Link(ABC):
         """Sort the messages in `buf` as they come, exactly as `_accept` would sort what
         pymavlink's parse_buffer returns for it, faster.
 
-        Frames are split by magic and length. Unsigned MAVLink2 frames of known ids are
-        decoded whole by companion.mavframe (CRC checked) and sorted by their header bytes.
+        Frames are split by magic and length. Unsigned MAVLink2 frames of ids the dialect
+        knows are decoded whole by companion.mavframe (CRC checked) and sorted by their
+        header bytes.
         Anything else (MAVLink1, signed, unknown id, bad CRC or flags, a run of junk bytes)
         goes to pymavlink's parser alone, exactly the bytes it would consume for it, so its
         BAD_DATA, MAVLink_unknown and signature bookkeeping stay its own and its buffer is
@@ -294,7 +294,7 @@ class Link(ABC):
         as in pymavlink's buffer.
         """
         mav = self.mav
-        decode = _DECODER.decode
+        decode = _DECODER.decode_unsigned_v2
         take = self._take
         tsys, tcomp = self.identity.target_sysid, self.identity.target_compid
         n = len(buf)
@@ -313,9 +313,9 @@ class Link(ABC):
                 if end > n:
                     break
                 frame = buf[i:end]
-                if flags == 0 and (buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16) in _KNOWN:
+                if flags == 0:
                     try:
-                        msg = decode(frame)
+                        msg = decode(frame)  # None for an unknown id: pymavlink's, below
                     except mavlink.MAVError:
                         msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
                     if msg is not None:

@@ -41,6 +41,7 @@ _FASTCRC = getattr(mavlink, "mcrf4xx", None)
 _CRC_INIT = 0xFFFF
 # pymavlink keeps `_payload` as msgbuf[6:-2] for both versions; mirrored for identical objects
 _PAYLOAD_FROM = mavlink.HEADER_LEN_V1
+_Header = mavlink.MAVLink_header
 
 
 def _plain_attributes() -> frozenset[str]:
@@ -223,10 +224,30 @@ class FastDecoder:
             return self._mav.decode(bytearray(frame))
         if mlen != len(frame) - header_len - 2:
             raise mavlink.MAVError(f"invalid MAVLink message length {mlen} for msgId={msg_id}")
+        header = _Header(msg_id, flags, compat, mlen, seq, src, comp)
+        return self._build(plan, frame, header_len, header)
+
+    def decode_unsigned_v2(self, frame: bytes) -> mavlink.MAVLink_message | None:
+        """`decode()` for a splitter that has cut `frame` as one whole unsigned MAVLink2 frame
+        (its length from its own header): the message, or None for an id the dialect does not
+        know (pymavlink's parser is the one to report those); MAVError on a bad CRC."""
+        _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
+        msg_id = low | high << 16
+        plan = self._plans.get(msg_id) or self._plan(msg_id)
+        if plan is None:
+            return None
+        header = _Header(msg_id, flags, compat, mlen, seq, src, comp)
+        return self._build(plan, frame, _HEADER_V2, header)
+
+    def _build(
+        self, plan: _Plan, frame: bytes, header_len: int, header: mavlink.MAVLink_header
+    ) -> mavlink.MAVLink_message:
+        """The message of a frame of known type and length, after checking its CRC."""
         crc = frame[-2] | frame[-1] << 8
         covered = frame[1:-2] + plan.crc_extra
         if (_FASTCRC(covered, _CRC_INIT) if _FASTCRC else mavlink.x25crc(covered).crc) != crc:
-            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
+            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {header.msgId}")
+        mlen = header.mlen
         if mlen >= plan.size:
             t = plan.unpack_from(frame, header_len)  # extensions unknown to the dialect: cut
         else:  # MAVLink2 drops trailing zero bytes
@@ -254,7 +275,7 @@ class FastDecoder:
         state["_msgbuf"] = buf
         state["_payload"] = buf[_PAYLOAD_FROM:-2]
         state["_crc"] = crc
-        state["_header"] = mavlink.MAVLink_header(msg_id, flags, compat, mlen, seq, src, comp)
+        state["_header"] = header
         return msg
 
 
