@@ -8,7 +8,6 @@ other's streams. The TCP server and the virtual endpoint only carry this object'
 from __future__ import annotations
 
 import collections
-import functools
 import hashlib
 import inspect
 import operator
@@ -44,19 +43,14 @@ DEFAULT_STREAM_HZ = 1.0  # ArduPilot Rover's SRn_* defaults
 
 _FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
 _HEADER = struct.Struct("<BBBBBB3s")  # len, incompat, compat, seq, sysid, compid, msgid
-_CRC = struct.Struct("<H")
 
 
 _CRC_INIT = 0xFFFF
 
 
-def _crc16_slow(data: bytes) -> int:
+def _crc16(data: bytes) -> int:
     """MAVLink's X.25 CRC, as pymavlink computes it."""
-    return mav.x25crc(data).crc
-
-
-# the C routine bound to its initial value: one call per frame, no Python wrapper
-_crc16 = functools.partial(_FAST_CRC, initial=_CRC_INIT) if _FAST_CRC is not None else _crc16_slow
+    return _FAST_CRC(data, _CRC_INIT) if _FAST_CRC is not None else mav.x25crc(data).crc
 
 
 def _trim(payload: bytes) -> bytes:
@@ -178,7 +172,8 @@ class Packer:
             values = list(values)
             for i in self._arrays:
                 values[i : i + 1] = values[i]  # an array field becomes its elements
-        return Outgoing(self, args, _trim(self._pack(*values)))
+        payload = self._pack(*values)
+        return Outgoing(self, args, payload.rstrip(b"\x00") or payload[:1])  # _trim, inline
 
 
 class Outgoing:
@@ -214,7 +209,10 @@ def frame_v2(msg: mav.MAVLink_message | Outgoing, seq: int, sysid: int, compid: 
         # by class, not msg.id: some messages have a field called "id"
         ident, extra = (_PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))).ident
     covered = _HEADER.pack(len(payload), 0, 0, seq, sysid, compid, ident) + payload
-    return b"\xfd" + covered + _CRC.pack(_crc16(covered + extra))
+    data = covered + extra
+    # the C CRC called directly when present: a wrapper call costs as much as the CRC
+    crc = _FAST_CRC(data, _CRC_INIT) if _FAST_CRC is not None else _crc16(data)
+    return b"\xfd" + covered + crc.to_bytes(2, "little")
 
 
 class Link:
@@ -315,7 +313,9 @@ class Link:
                         out.append(msg)
                     else:
                         self._in_delayed.append((when, msg))
-            msg = parse(b"")
+            # more only from bytes still buffered: with robust parsing, parse_char(b"") on an
+            # empty buffer changes nothing and returns None (and costs a tenth of a decode)
+            msg = parse(b"") if self.mav.buf_len() else None
         return out
 
     @property

@@ -111,6 +111,7 @@ class Telemetry:
         self.sim = sim
         self._cache: dict[int, Outgoing] = {}
         self._cache_tick = -1
+        self._now_ms = 0
         self._range_rev = -1
         self._motor_map_rev = -1
         self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
@@ -138,6 +139,7 @@ class Telemetry:
         if self._cache_tick != sim.ticks:
             self._cache.clear()
             self._cache_tick = sim.ticks
+            self._now_ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
         msg = self._cache.get(msgid)
         if msg is None:
             msg = self.builders[msgid]()
@@ -146,7 +148,10 @@ class Telemetry:
         return msg
 
     def _ms(self) -> int:
-        return round(self.sim.time_s * 1000.0) & 0xFFFFFFFF
+        """time_boot_ms now: worked out once per tick by build(), which calls the builders."""
+        if self._cache_tick != self.sim.ticks:  # a builder called on its own
+            return round(self.sim.time_s * 1000.0) & 0xFFFFFFFF
+        return self._now_ms
 
     # --- builders ----------------------------------------------------------------------------
 

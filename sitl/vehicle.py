@@ -138,6 +138,7 @@ class Battery:
         self._a_per_mps = cfg.drive_current_a_per_mps
         self._a_per_dps = cfg.turn_current_a_per_dps
         self._servo_a = cfg.servo_current_a
+        self._rest_a = self._idle_a + self._a_per_mps * 0.0 + self._a_per_dps * 0.0
         self._resistance = cfg.internal_resistance_ohm
         self._drain_current = self._drain_dt = math.nan  # no tick yet: worked out on the first
         self._used_mah = 0.0
@@ -156,12 +157,15 @@ class Battery:
 
     def step(self, dt: float, speed: float, turn_rate: float, servo_moving: bool) -> None:
         """Draw this tick's current: drain the charge, sag the voltage."""
-        current = (
-            self._idle_a
-            + self._a_per_mps * abs(speed)
-            + self._a_per_dps * abs(math.degrees(turn_rate))
-            + (self._servo_a if servo_moving else 0.0)
-        )
+        if speed == 0.0 and turn_rate == 0.0:  # at rest: the same sum, its motor terms zero
+            current = self._rest_a + (self._servo_a if servo_moving else 0.0)
+        else:
+            current = (
+                self._idle_a
+                + self._a_per_mps * abs(speed)
+                + self._a_per_dps * abs(math.degrees(turn_rate))
+                + (self._servo_a if servo_moving else 0.0)
+            )
         if current != self._drain_current or dt != self._drain_dt:
             # the same current as last tick drains the same charge: worked out once
             self._drain_current, self._drain_dt = current, dt

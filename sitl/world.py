@@ -193,8 +193,10 @@ class World:
                 continue
             qx, qy = sx - ax, sy - ay
             t = (qx * ey - qy * ex) / den
+            if not 0.0 < t < 1.0:
+                continue  # u is only needed when t is inside
             u = (qx * dy - qy * dx) / den
-            if 0.0 < t < 1.0 and 0.0 <= u <= 1.0:
+            if 0.0 <= u <= 1.0:
                 return True
         return False
 
