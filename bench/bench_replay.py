@@ -154,11 +154,13 @@ def time_reader(path: Path, msg_ids: frozenset[int] | None) -> tuple[int, float]
 
 
 def time_replay(run_dir: Path) -> tuple[int, float]:
-    """`humaq replay --verify`: read + the companion's controller + HuMAQ + verification."""
+    """`humaq replay --verify --json`: read + the companion's controller + HuMAQ +
+    verification + telemetry and head sweeps, and the --json summary made from them."""
     from mission.replay import replay_path
 
     t0 = time.perf_counter()
     result = replay_path(run_dir, verify=True)
+    result.to_json()
     elapsed = time.perf_counter() - t0
     if result.mismatches:
         raise SystemExit(f"replay of {run_dir} found {len(result.mismatches)} mismatches")

@@ -189,7 +189,7 @@ def replay_path(
         msg_ids=None if rerun else TELEMETRY_MSG_IDS,
         settings=settings.reader,
     )
-    tap = _LogTap(reader, TelemetryBuilder(_head(inputs.config), companion, autopilot), ident)
+    tap = _LogTap(reader, TelemetryBuilder(_head(inputs.config), companion, autopilot))
     result = ReplayResult(source=str(source), mode="telemetry")
     result.recorded_end_reason = inputs.run_json.get("end_reason")
     with _gc_paused():
@@ -217,13 +217,14 @@ def replay_path(
             result.rng_state_end = inner.rng.bit_generator.state
             result.mode = "replay"
         tap.drain()  # the rest of the log: telemetry and commands after the controller stopped
+        # still paused: the raw telemetry events are freed here, not scanned by the collector
+        result.telemetry = tap.builder.finish()
     try:
         reader.check_found_frames()
     except TlogError as exc:
         raise ReplayError(str(exc)) from None
     result.elapsed_s = time.perf_counter() - t0
     stats = reader.stats
-    result.telemetry = tap.builder.finish()
     result.messages = stats.messages + stats.filtered
     result.incoming, result.outgoing = result.telemetry.incoming, result.telemetry.outgoing
     result.skipped_bytes = stats.skipped_bytes
@@ -299,7 +300,7 @@ def _recorded_stop(inputs: RunInputs, link: ReplayLink, result: ReplayResult) ->
             "the recorded run was stopped, but its record does not say when "
             "(summary.stop_after_messages): the replay runs on to the end of the log"
         )
-    return lambda: False
+    return _never
 
 
 class _LogTap:
@@ -307,33 +308,11 @@ class _LogTap:
     kept for --verify, and the autopilot's messages go to the replayed controller on demand
     (so a long log is never held in memory as message objects)."""
 
-    def __init__(self, reader: TlogReader, builder: TelemetryBuilder, ident: Identity) -> None:
+    def __init__(self, reader: TlogReader, builder: TelemetryBuilder) -> None:
         self.builder = builder
         self.outgoing: list[Any] = []
-        self._reader = reader
-        self._companion = (ident.sysid, ident.compid)
-        self._autopilot = (ident.target_sysid, ident.target_compid)
         self._first: Any = None
-        self._gen = self._incoming()
-
-    def _incoming(self) -> Iterator[Any]:
-        builder = self.builder
-        companion, autopilot = self._companion, self._autopilot
-        # the telemetry takes a record from both ids as the companion's (TelemetryBuilder.add)
-        add_in = builder.add_outgoing if companion == autopilot else builder.add_incoming
-        add_out, add_other = builder.add_outgoing, builder.add_other
-        keep = self.outgoing.append
-        for rec in self._reader:
-            source = rec.source
-            if source == autopilot:
-                msg = rec.message
-                add_in(msg)
-                yield msg
-            elif source == companion:
-                add_out(rec.message)
-                keep(rec.message)
-            else:
-                add_other()
+        self._gen = builder.feed(reader, self.outgoing.append)
 
     def has_messages(self) -> bool:
         """Whether the log holds any autopilot message (peeks at the first one)."""

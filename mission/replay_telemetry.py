@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -147,8 +147,9 @@ class TelemetryBuilder:
 
     The two streams that make up most of a log (the 20 Hz LIGHT and DISTANCE_SENSOR) and the
     head commands are only kept as raw events in log order while reading; `finish()` turns
-    them into the light and range series and the sweeps in one loop. Replay calls `add` for
-    every record while the controller waits, so the less it does the faster the pass."""
+    them into the light and range series and the sweeps in one loop. Replay feeds every
+    record through `feed` while the controller waits, so the less it does the faster the
+    pass."""
 
     def __init__(
         self, head: HeadSettings, companion: tuple[int, int], autopilot: tuple[int, int] = (1, 1)
@@ -174,37 +175,53 @@ class TelemetryBuilder:
 
     def add(self, rec: TlogRecord) -> None:
         """Take one record: autopilot messages are incoming, the companion's outgoing."""
-        source = rec.source
-        if source == self.companion:
-            self.add_outgoing(rec.message)
-        elif source == self.autopilot:
-            self.add_incoming(rec.message)
-        else:
-            self.add_other()
+        for _ in self.feed((rec,)):
+            pass
 
-    def add_other(self) -> None:
-        """A record from a system that is neither the autopilot nor the companion."""
-        self.tel.other_sources += 1
+    def feed(
+        self, records: Iterable[TlogRecord], keep: Callable[[Any], None] | None = None
+    ) -> Iterator[Any]:
+        """Take every record of `records` and yield the autopilot's messages as they come
+        (replay hands them on to the controller); `keep` gets each message the companion sent.
 
-    def add_incoming(self, msg: Any) -> None:
-        """A message from the autopilot (the caller has told the sources apart)."""
-        self.tel.incoming += 1
-        boot_ms = getattr(msg, "time_boot_ms", None)
-        if boot_ms is not None:
-            self._t = boot_ms / _MS_PER_S
-            if self.tel.first_time_s is None:
-                self.tel.first_time_s = self._t
-        mtype = msg.get_type()
-        if mtype == "NAMED_VALUE_FLOAT":
-            self._events.append((_LIGHT, self._t, msg.name, msg.value))
-        elif mtype == "DISTANCE_SENSOR":
-            self._events.append(
-                (_RANGE, self._t, msg.id, msg.current_distance, msg.max_distance, boot_ms)
-            )
-        else:
-            handler = self._incoming.get(mtype)
-            if handler is not None:
-                handler(msg)
+        One loop with everything per record inline: replay runs it for every record of the
+        log. A record from both ids (the companion configured as the autopilot) counts as
+        the companion's here and is still yielded, as replay's controller would get it."""
+        tel = self.tel
+        companion, autopilot = self.companion, self.autopilot
+        both = companion == autopilot
+        add_outgoing = self.add_outgoing
+        event = self._events.append
+        handlers = self._incoming
+        for rec in records:
+            source = rec.source
+            msg = rec.message
+            if source == autopilot and not both:
+                tel.incoming += 1
+                boot_ms = getattr(msg, "time_boot_ms", None)
+                if boot_ms is not None:
+                    self._t = boot_ms / _MS_PER_S
+                    if tel.first_time_s is None:
+                        tel.first_time_s = self._t
+                mtype = msg.get_type()
+                if mtype == "NAMED_VALUE_FLOAT":
+                    event((_LIGHT, self._t, msg.name, msg.value))
+                elif mtype == "DISTANCE_SENSOR":
+                    distance, max_distance = msg.current_distance, msg.max_distance
+                    event((_RANGE, self._t, msg.id, distance, max_distance, boot_ms))
+                else:
+                    handler = handlers.get(mtype)
+                    if handler is not None:
+                        handler(msg)
+                yield msg
+            elif source == companion:
+                add_outgoing(msg)
+                if both:
+                    yield msg
+                elif keep is not None:
+                    keep(msg)
+            else:
+                tel.other_sources += 1
 
     def add_outgoing(self, msg: Any) -> None:
         """A message the companion sent."""
@@ -302,8 +319,8 @@ def extract(
 ) -> Telemetry:
     """Telemetry of a whole log (see TelemetryBuilder)."""
     builder = TelemetryBuilder(head, companion, autopilot)
-    for rec in records:
-        builder.add(rec)
+    for _ in builder.feed(records):
+        pass
     return builder.finish()
 
 

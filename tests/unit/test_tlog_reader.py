@@ -275,7 +275,10 @@ def test_several_damaged_regions_and_garbage_between_records(tmp_path):
 
 
 @settings(
-    max_examples=60, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=60,
+    derandomize=True,
+    deadline=None,  # no timing: an example is slow only on a loaded machine
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(position=st.integers(min_value=0), flip=st.integers(min_value=1, max_value=255))
 def test_any_single_byte_flip_loses_at_most_the_frame_it_hit(tmp_path, position, flip):
