@@ -119,22 +119,38 @@ def test_mode_change_away_from_guided_stops_commanding(sitl_server, tmp_path):
     assert summary["end_reason"] == "loss_of_control"
     assert "HOLD" in summary["detail"]
 
-    # In the tlog: after the first HEARTBEAT showing HOLD, the companion sent no setpoint and
-    # no command (it did not fight back), only its own heartbeat.
+    # In the tlog: after the first HEARTBEAT showing HOLD, the companion did not fight back.
+    # The link records a whole TCP read when it arrives, so the HOLD heartbeat can sit in the
+    # tlog before a setpoint (or one head step) the companion sent while still handling an
+    # earlier message of that same read. Such a setpoint carries the vehicle time of that
+    # earlier message; anything decided after the companion saw HOLD would carry a later one.
     msgs = tlog_messages(Path(summary["run_dir"]) / "mavlink.tlog")
     in_guided = False
-    after: list[str] = []
+    hold_seen = False
+    last_vehicle_ms = 0  # vehicle time of the last time-stamped message before HOLD
+    late_setpoints: list[int] = []
+    commands_after: list[int] = []
     for m in msgs:
         src = (m.get_srcSystem(), m.get_srcComponent())
-        if src == (1, 1) and m.get_type() == "HEARTBEAT":
-            if m.custom_mode == 15:
-                in_guided = True
-            elif in_guided and not after:
-                after.append("HOLD seen")
-        elif after and src == (1, 191):
-            after.append(m.get_type())
-    assert after and after[0] == "HOLD seen"
-    assert set(after[1:]) <= {"HEARTBEAT"}, after
+        if src == (1, 1):
+            if m.get_type() == "HEARTBEAT":
+                if m.custom_mode == 15:
+                    in_guided = True
+                elif in_guided:
+                    hold_seen = True
+            elif not hold_seen and hasattr(m, "time_boot_ms"):
+                last_vehicle_ms = max(last_vehicle_ms, m.time_boot_ms)
+        elif hold_seen and src == (1, 191):
+            if m.get_type() in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
+                if m.time_boot_ms > last_vehicle_ms:
+                    late_setpoints.append(m.time_boot_ms)
+            elif m.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                commands_after.append(m.command)
+    assert hold_seen
+    assert not late_setpoints, (last_vehicle_ms, late_setpoints)
+    # no mode change or arming to take the rover back; at most the one head step in flight
+    assert not {176, 400} & set(commands_after), commands_after
+    assert commands_after.count(183) <= 1, commands_after
     # Tables were saved even though the run was cut short.
     assert (tmp_path / "qtables.npz").exists()
 
