@@ -195,6 +195,7 @@ class TlogReader:
         stats = self.stats
         wanted = self.msg_ids
         decode = self._decoder.decode
+        decode_v2 = self._decoder.decode_unsigned_v2
         unpack_record = _RECORD_V2.unpack_from
         record_len = _RECORD_V2.size
         unknown_type = mavlink.MAVLink_unknown
@@ -235,8 +236,12 @@ class TlogReader:
                     last_ts = ts
                     p = m + n
                     continue
+            frame = data[m : m + n]
             try:
-                msg = decode(data[m : m + n])
+                # a whole unsigned MAVLink2 frame (source known): the decoder's direct path
+                msg = decode_v2(frame) if source is not None else None
+                if msg is None:
+                    msg = decode(frame)  # anything else, and ids the dialect does not know
             except mavlink.MAVError:
                 p = self._skip(data, p, size, last_ts, "bad CRC or payload")
                 continue
