@@ -149,6 +149,10 @@ def run_once(
             stop_requested=lambda: sim.time_s >= time_limit,
             connect_url=f"virtual:{m.name}?seed={sim_seed}",
             record_extra={"mission": mission_ref(m)},
+            # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
+            # and watchdog timers then tick with the run, so a loaded machine cannot change
+            # what is sent (the tlog is the same bytes for the same seed) or end a run
+            wall_clock=lambda: sim.time_s,
         )
     finally:
         link.close()
