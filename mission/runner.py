@@ -9,6 +9,7 @@ by what the companion believes.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -152,7 +153,7 @@ def run_once(
             # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
             # and watchdog timers then tick with the run, so a loaded machine cannot change
             # what is sent (the tlog is the same bytes for the same seed) or end a run
-            wall_clock=lambda: sim.time_s,
+            wall_clock=functools.partial(getattr, sim.sim, "time_s"),  # no Python frame
         )
     finally:
         link.close()
