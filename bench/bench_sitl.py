@@ -45,6 +45,13 @@ MAX_LAG_S = 0.5  # "keeps up": the simulation clock never more than this behind 
 HEAD_STEP_S = 0.25  # one head sector every 0.25 s: a sweep every 2 s
 
 
+def pack_next(link: mav.MAVLink, msg: mav.MAVLink_message) -> bytes:
+    """`msg` framed with the link's next sequence number (`pack` alone does not advance it)."""
+    data = msg.pack(link)
+    link.seq = (link.seq + 1) & 0xFF
+    return data
+
+
 class ScriptedClient:
     """A companion-shaped traffic generator: heartbeat, streams, setpoints, head sweeps."""
 
@@ -59,9 +66,7 @@ class ScriptedClient:
         self._sector = 0
 
     def _pack(self, msg: mav.MAVLink_message) -> bytes:
-        data = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return data
+        return pack_next(self.mav, msg)
 
     def setup(self) -> list[bytes]:
         out = [self._pack(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3))]

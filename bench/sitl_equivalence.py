@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from bench_sitl import ScriptedClient
+from bench_sitl import ScriptedClient, pack_next
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -61,9 +61,7 @@ class GcsClient:
         self._next_hb = 0.0
 
     def _pack(self, msg: mav.MAVLink_message) -> bytes:
-        data = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return data
+        return pack_next(self.mav, msg)
 
     def setup(self) -> list[bytes]:
         return []
