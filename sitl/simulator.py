@@ -269,11 +269,10 @@ class Simulator:
                 msg = build(msgid)
                 if msg is not None:
                     link.send(msg, now)
-        if link.requested:
-            while link.requested:
-                msg = self.telemetry.build(link.requested.popleft())
-                if msg is not None:
-                    link.send(msg, now)
+        while link.requested:
+            msg = self.telemetry.build(link.requested.popleft())
+            if msg is not None:
+                link.send(msg, now)
         if link.param_queue:
             for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
                 self.protocol.send_param(link, link.param_queue.popleft())
