@@ -6,11 +6,11 @@ missions and seeds twice, once in a subprocess on the other tree (PYTHONPATH=BAS
 directory: the tlog's packets, updates.jsonl, config.toml, the final (and initial) tables
 and run.json, and the runner's result, ignoring only wall-clock fields.
 
-The companion's HEARTBEAT rate, link-loss timer and watchdog run on a wall clock, so a faster
-companion sends a different number of heartbeats per simulated second. Both trees are run
-with the wall clock tied to the simulated clock (one wall second per simulated second), which
-makes those checks deterministic without switching them off. The tlog's 8-byte timestamps are
-wall time too: the packets and their order are compared, not the stamps.
+The companion's HEARTBEAT rate, link-loss timer and watchdog run on a wall clock; the runner
+ties it to the simulated clock (one wall second per simulated second), which makes those
+checks deterministic without switching them off, so both trees send the same heartbeats.
+The tlog's 8-byte timestamps are wall time too: the packets and their order are compared,
+not the stamps.
 
     .venv/bin/python bench/companion_equivalence.py [--base /tmp/base]
 
@@ -44,25 +44,11 @@ def _case_dir(out: Path, mission: str, seed: int) -> Path:
 
 
 def run_cases(out: Path) -> None:
-    """Worker side: every case's run directory under `out`, with a simulated wall clock."""
+    """Worker side: every case's run directory under `out`."""
     import mission.runner as runner
     from mission.campaign import load_settings
     from mission.methods import build_policy
 
-    sims: list[Any] = []
-    real_sitl, real_run_mission = runner.VirtualSitl, runner.run_mission
-
-    def capture_sitl(*args: Any, **kwargs: Any) -> Any:
-        sim = real_sitl(*args, **kwargs)
-        sims.append(sim)
-        return sim
-
-    def run_mission_sim_clock(*args: Any, **kwargs: Any) -> Any:
-        sim = sims[-1]
-        return real_run_mission(*args, wall_clock=lambda: sim.time_s, **kwargs)
-
-    runner.VirtualSitl = capture_sitl
-    runner.run_mission = run_mission_sim_clock
     settings = load_settings()
     for mission, seed in CASES:
         policy = build_policy("humaq", settings["methods"]["humaq"], seed)
