@@ -27,7 +27,7 @@ from typing import Any, Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.mavframe import FastDecoder
+from companion.mavframe import FastDecoder, FastEncoder
 
 MAVLinkMessage = mavlink.MAVLink_message
 
@@ -39,6 +39,7 @@ _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 _MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
+_ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
 _SRC_AT, _COMP_AT = 5, 6  # a MAVLink2 frame's sysid and compid bytes
 
 
@@ -166,7 +167,8 @@ class Link(ABC):
         """Encode `msg` with the companion identity (signed if configured) and send it."""
         if self._closed:
             raise LinkLost("send on a closed link")
-        self.mav.send(msg)
+        if not _ENCODER.send(self.mav, msg):  # unsigned MAVLink2: the same, faster
+            self.mav.send(msg)
         self.counters.sent += 1
         if self.recorder is not None:
             self.recorder.write_packet(bytes(msg.get_msgbuf()))

@@ -19,6 +19,13 @@ Nothing about MAVLink messages is defined here.
 
 Signed frames and ids the dialect does not know go through `decode()` itself (signature
 bookkeeping and `MAVLink_unknown` stay pymavlink's business).
+
+The other direction, `FastEncoder.send`, is `MAVLink.send()` for the link's unsigned
+MAVLink2 sends: the payload laid out as the generated `pack()` lays it out, then what
+pymavlink's `_pack()` and `send()` do with it (trailing zeros cut, header, CRC with the
+same fastcrc, the message's `_payload`/`_header`/`_msgbuf`/`_crc`, the write, `seq` and the
+counters), without the per-send header and CRC objects. Signing and anything unusual stay
+pymavlink's (tests/unit/test_mavframe_encode.py compares every message type).
 """
 
 from __future__ import annotations
@@ -38,10 +45,12 @@ _HEADER_V1, _HEADER_V2 = mavlink.HEADER_LEN_V1, mavlink.HEADER_LEN_V2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 # pymavlink's own handle on fastcrc's CRC-16/MCRF4XX (None without fastcrc: x25crc then)
 _FASTCRC = getattr(mavlink, "mcrf4xx", None)
-_CRC_INIT = 0xFFFF
 # pymavlink keeps `_payload` as msgbuf[6:-2] for both versions; mirrored for identical objects
 _PAYLOAD_FROM = mavlink.HEADER_LEN_V1
 _Header = mavlink.MAVLink_header
+_CRC = struct.Struct("<H")  # the CRC after the payload, as pymavlink's _pack() packs it
+_SEQ_MOD = 256  # sequence numbers wrap as pymavlink's send() wraps them
+_V2_WIRE = "2.0"  # the dialect module's WIRE_PROTOCOL_VERSION when _pack() writes MAVLink2
 
 
 def _plain_attributes() -> frozenset[str]:
@@ -193,6 +202,108 @@ def _picker(picks: list[tuple[int, int]], sample: tuple[Any, ...]) -> Callable[[
     return lambda t: [t[a] if b is None else list(t[a:b]) for a, b in spans]
 
 
+def _x25crc(covered: bytes) -> int:
+    """CRC-16/MCRF4XX of `covered` from its initial value: pymavlink's x25crc (no fastcrc)."""
+    return mavlink.x25crc(covered).crc
+
+
+# fastcrc starts from the algorithm's initial value 0xFFFF, as x25crc does
+_CRC16: Callable[[bytes], int] = _FASTCRC if _FASTCRC is not None else _x25crc
+
+
+class _Encoding:
+    """How one message type's fields become its payload, in the order its generated pack()
+    passes them to its Struct: numbers as they are, arrays element by element (`a[0]`,
+    `a[1]`...), strings (char[]) as the raw bytes kept in `_NAME_raw`."""
+
+    __slots__ = ("crc_extra", "pack", "spreads", "values")
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        self.pack = cls.unpacker.pack
+        self.crc_extra = bytes((cls.crc_extra,))
+        sample = cls.unpacker.unpack(bytes(cls.unpacker.size))  # zeros: bytes are char[]
+        wire = [""] * len(cls.orders)  # field names in wire order
+        for i, name in enumerate(cls.fieldnames):
+            wire[cls.orders[i]] = name
+        attrs, spreads, tip = [], [], 0
+        for name, n in zip(wire, cls.lengths, strict=True):
+            text = isinstance(sample[tip], bytes)
+            attrs.append(f"_{name}_raw" if text else name)
+            spreads.append(operator.itemgetter(*range(n)) if n > 1 and not text else None)
+            tip += 1 if text else n
+        get = operator.attrgetter(*attrs)
+        self.values = get if len(attrs) > 1 else lambda m: (get(m),)
+        self.spreads = tuple(spreads) if any(spreads) else None
+
+    def payload(self, msg: mavlink.MAVLink_message) -> bytes:
+        """The untruncated payload pymavlink's pack() would build from `msg` now."""
+        values = self.values(msg)
+        if self.spreads is None:
+            return self.pack(*values)
+        args: list[Any] = []
+        for v, spread in zip(values, self.spreads, strict=True):
+            if spread is None:
+                args.append(v)
+            else:
+                args.extend(spread(v))
+        return self.pack(*args)
+
+
+class FastEncoder:
+    """`MAVLink.send()` for unsigned MAVLink2 links, with encodings cached per type."""
+
+    def __init__(self) -> None:
+        self._encodings: dict[type, _Encoding | None] = {}
+
+    def _encoding(self, cls: type) -> _Encoding | None:
+        try:
+            return self._encodings[cls]
+        except KeyError:
+            known = mavlink.mavlink_map.get(getattr(cls, "id", None)) is cls
+            enc = self._encodings[cls] = _Encoding(cls) if known else None
+            return enc
+
+    def send(self, mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bool:
+        """Do what `mav.send(msg)` does and return True, or do nothing and return False (a
+        signed link, MAVLink1, a send callback, a class of its own: pymavlink's path).
+
+        Anything that makes pymavlink's pack() raise (a missing field, a value out of range)
+        is found before any state changes: False, so pymavlink raises its own error.
+        """
+        if (
+            mav.signing.sign_outgoing
+            or mav.send_callback is not None
+            or mavlink.WIRE_PROTOCOL_VERSION != _V2_WIRE
+        ):
+            return False
+        enc = self._encodings.get(type(msg)) or self._encoding(type(msg))
+        if enc is None:
+            return False
+        try:
+            payload = enc.payload(msg)
+            msg_id, seq = msg._header.msgId, mav.seq
+            # _pack(): trailing zero bytes dropped, one kept for an all-zero payload
+            body = payload.rstrip(b"\x00") or payload[:1]
+            mlen, src, comp = len(body), mav.srcSystem, mav.srcComponent
+            head = _V2_HEADER.pack(_V2, mlen, 0, 0, seq, src, comp, msg_id & 0xFFFF, msg_id >> 16)
+        except Exception:
+            return False
+        unsigned = head + body
+        crc = _CRC16(unsigned[1:] + enc.crc_extra)
+        frame = unsigned + _CRC.pack(crc)
+        # what _pack() leaves on the message, in its order
+        msg._payload = body
+        msg._header = _Header(msg_id, 0, 0, mlen, seq, src, comp)
+        msg._msgbuf = bytearray(frame)
+        msg._crc = crc
+        # what send() does with the frame
+        mav.file.write(frame)
+        mav.seq = (seq + 1) % _SEQ_MOD
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(frame)
+        return True
+
+
 class FastDecoder:
     """Decode whole frames (bytes from the magic to the CRC) like `MAVLink.decode()`."""
 
@@ -244,8 +355,7 @@ class FastDecoder:
     ) -> mavlink.MAVLink_message:
         """The message of a frame of known type and length, after checking its CRC."""
         crc = frame[-2] | frame[-1] << 8
-        covered = frame[1:-2] + plan.crc_extra
-        if (_FASTCRC(covered, _CRC_INIT) if _FASTCRC else mavlink.x25crc(covered).crc) != crc:
+        if _CRC16(frame[1:-2] + plan.crc_extra) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {header.msgId}")
         mlen = header.mlen
         if mlen >= plan.size:
