@@ -36,6 +36,7 @@ _SIGNING_EPOCH_S = 1420070400
 _SIGNING_TICKS_PER_S = 100_000
 _READ_CHUNK = 65536
 _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
+_MAGICS = (_V2, _V1)  # a frame starts here (a constant: not a tuple built per byte)
 _MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
@@ -242,7 +243,8 @@ class Link(ABC):
         buf = self._rx + data if self._rx else data
         self._rx = b""
         mav = self.mav
-        if mav.signing.secret_key is not None or mav.buf_len():
+        # (len(buf) - buf_index: pymavlink's buf_len(), without a call per read)
+        if mav.signing.secret_key is not None or len(mav.buf) - mav.buf_index:
             # signing configured: pymavlink checks (or asks about) every frame's signature
             for msg in mav.parse_buffer(buf) or ():
                 self._accept(msg)
@@ -262,7 +264,7 @@ class Link(ABC):
         ):
             self._foreign(msg)
         else:
-            self._take(msg, msg.get_msgbuf())
+            self._take(msg, bytes(msg.get_msgbuf()))
 
     def _foreign(self, msg: Any) -> None:
         """A well-formed message from a system we do not listen to: counted, not handed on."""
@@ -271,15 +273,15 @@ class Link(ABC):
         if msg.get_type() == "HEARTBEAT":
             counters.foreign_heartbeats[(msg.get_srcSystem(), msg.get_srcComponent())] = msg.type
 
-    def _take(self, msg: Any, frame: bytes | bytearray) -> None:
+    def _take(self, msg: Any, frame: bytes) -> None:
         """An accepted message: counted, recorded (its frame, as received), queued."""
         counters = self.counters
         counters.received += 1
         by_type = counters.by_type
-        mtype = msg.get_type()
+        mtype = msg._type  # what get_type() returns, without a call per message
         by_type[mtype] = by_type.get(mtype, 0) + 1
         if self.recorder is not None:
-            self.recorder.write_packet(bytes(frame))
+            self.recorder.write_packet(frame)
         self._pending.append(msg)
 
     def _split(self, buf: bytes) -> None:
@@ -300,10 +302,10 @@ class Link(ABC):
         take = self._take
         tsys, tcomp = self.identity.target_sysid, self.identity.target_compid
         n = len(buf)
-        i = fast_bytes = fast_count = 0
+        i = slow_bytes = fast_count = 0
         while i < n:
             magic = buf[i]
-            if magic in (_V2, _V1):
+            if magic in _MAGICS:
                 if n - i < 3:
                     break
                 flags = buf[i + 2]
@@ -321,7 +323,6 @@ class Link(ABC):
                     except mavlink.MAVError:
                         msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
                     if msg is not None:
-                        fast_bytes += end - i
                         fast_count += 1
                         if frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
                             take(msg, frame)
@@ -335,11 +336,13 @@ class Link(ABC):
                 frame = buf[i:end]
             for msg in mav.parse_buffer(frame) or ():
                 self._accept(msg)
+            slow_bytes += end - i
             i = end
         if i < n:
             self._rx = buf[i:]
-        # pymavlink's own counters, as if it had parsed the fast frames too
-        mav.total_bytes_received += fast_bytes
+        # pymavlink's own counters, as if it had parsed the fast frames (the bytes before
+        # `i` that it did not parse) too
+        mav.total_bytes_received += i - slow_bytes
         mav.total_packets_received += fast_count
 
     def _count_bad(self, msg: Any) -> None:

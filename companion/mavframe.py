@@ -48,6 +48,7 @@ _FASTCRC = getattr(mavlink, "mcrf4xx", None)
 # pymavlink keeps `_payload` as msgbuf[6:-2] for both versions; mirrored for identical objects
 _PAYLOAD_FROM = mavlink.HEADER_LEN_V1
 _Header = mavlink.MAVLink_header
+_new = object.__new__
 _CRC = struct.Struct("<H")  # the CRC after the payload, as pymavlink's _pack() packs it
 _SEQ_MOD = 256  # sequence numbers wrap as pymavlink's send() wraps them
 _V2_WIRE = "2.0"  # the dialect module's WIRE_PROTOCOL_VERSION when _pack() writes MAVLink2
@@ -347,7 +348,15 @@ class FastDecoder:
         plan = self._plans.get(msg_id) or self._plan(msg_id)
         if plan is None:
             return None
-        header = _Header(msg_id, flags, compat, mlen, seq, src, comp)
+        # _Header(msg_id, flags, compat, mlen, seq, src, comp), its __init__'s stores inline
+        header = _new(_Header)
+        header.mlen = mlen
+        header.seq = seq
+        header.srcSystem = src
+        header.srcComponent = comp
+        header.msgId = msg_id
+        header.incompat_flags = flags
+        header.compat_flags = compat
         return self._build(plan, frame, _HEADER_V2, header)
 
     def _build(
@@ -361,7 +370,7 @@ class FastDecoder:
         if mlen >= plan.size:
             t = plan.unpack_from(frame, header_len)  # extensions unknown to the dialect: cut
         else:  # MAVLink2 drops trailing zero bytes
-            t = plan.unpack(frame[header_len:-2] + bytes(plan.size - mlen))
+            t = plan.unpack(frame[header_len:-2].ljust(plan.size, b"\x00"))
         template = plan.template
         if template is None:
             msg = _construct(plan, t)
