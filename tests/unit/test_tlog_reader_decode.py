@@ -1,5 +1,6 @@
 """The reader's cached decoder builds exactly the objects pymavlink's MAVLink.decode() builds,
-for every message type of the ardupilotmega dialect, MAVLink1 and 2, full and zero-trimmed."""
+for every message type of the ardupilotmega dialect, MAVLink1 and 2, full and zero-trimmed;
+so does the link splitter's entry for unsigned MAVLink2 frames (decode_unsigned_v2)."""
 
 from __future__ import annotations
 
@@ -52,8 +53,18 @@ def test_every_message_type_decodes_like_pymavlink(trim):
                     fast.decode(frame)
                 continue
             _same(fast.decode(frame), want)
+            if v2:  # the link splitter's entry, the header built attribute by attribute
+                got = fast.decode_unsigned_v2(frame)
+                _same(got, want)
+                assert list(vars(got._header).items()) == list(vars(want._header).items())
+                assert type(got._header) is type(want._header)
             checked += 1
     assert checked > 200
+
+
+def test_unknown_ids_are_left_to_pymavlink_by_the_splitters_entry():
+    frame = bytes([0xFD, 1, 0, 0, 0, 1, 1, 0xEE, 0xEE, 0x00, 0, 0, 0])
+    assert FastDecoder().decode_unsigned_v2(frame) is None
 
 
 def test_bad_crc_and_length_raise_like_pymavlink():
