@@ -55,6 +55,7 @@ _YAW_IGNORE = 1 << 10
 _YAW_RATE_IGNORE = 1 << 11
 _ATT_YAW_RATE_IGNORE = 1 << 2
 _ATT_THROTTLE_IGNORE = 1 << 6
+_PI, _TAU = math.pi, math.tau  # module constants: one lookup each in the per-tick guidance
 
 
 def wrap_pi(a: float) -> float:
@@ -427,8 +428,10 @@ class Autopilot:
         gain = self._gain
         if self.mode == GUIDED and t is not None:
             if t.kind == "heading":
-                err = wrap_pi(t.heading - self.sim.body.heading)
-                return t.speed, self._heading_rate(err, gain)
+                # wrap_pi and _heading_rate written out (the same operations): every tick
+                err = (t.heading - self.sim.body.heading + _PI) % _TAU - _PI
+                deadband = self._deadband
+                return t.speed, (0.0 if -deadband < err < deadband else gain * err)
             if t.kind == "rate":
                 return t.speed, t.turn_rate
             return self._to_point(t.x, t.y, t.speed, gain)

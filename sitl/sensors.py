@@ -13,6 +13,8 @@ from sitl.config import LightSensorSection, RangefinderSection
 from sitl.environments import Terrain
 from sitl.world import World
 
+_PI, _TAU = math.pi, math.tau  # module constants: one lookup each in the per-reading code
+
 
 class LightSensor:
     """Point lamps: ambient + Σ intensity·window(angle)/d², unlit when an obstacle is between."""
@@ -21,26 +23,33 @@ class LightSensor:
         self.cfg = cfg
         self._half = math.radians(cfg.window_half_angle_deg)
         self._min_d2 = cfg.min_distance_m**2
+        self._max_counts = cfg.max_counts
 
     def lamp_counts(self, world: World, x: float, y: float, bearing_rad: float) -> float:
         """The lamps' noise-free contribution looking along `bearing_rad` (cacheable)."""
         total = 0.0
         half = self._half
         for lamp in world.lamps:
-            dx, dy = lamp.x - x, lamp.y - y
-            off = abs((math.atan2(dy, dx) - bearing_rad + math.pi) % math.tau - math.pi)
-            if off >= half or world.line_blocked(x, y, lamp.x, lamp.y):
+            lx, ly = lamp.x, lamp.y
+            dx, dy = lx - x, ly - y
+            off = abs((math.atan2(dy, dx) - bearing_rad + _PI) % _TAU - _PI)
+            if off >= half or world.line_blocked(x, y, lx, ly):
                 continue
-            gain = 0.5 * (1.0 + math.cos(math.pi * off / half))
-            total += lamp.intensity * gain / max(dx * dx + dy * dy, self._min_d2)
+            gain = 0.5 * (1.0 + math.cos(_PI * off / half))
+            d2, min_d2 = dx * dx + dy * dy, self._min_d2
+            total += lamp.intensity * gain / (min_d2 if min_d2 > d2 else d2)  # max(d2, min_d2)
         return total
 
     def measure(self, lamp_counts: float, terrain: Terrain, rng: random.Random) -> int:
         """One reading in counts (0..max_counts): ambient + lamps + noise, quantised."""
         total = terrain.ambient_counts + lamp_counts
-        if terrain.light_noise_counts > 0.0:
-            total += rng.gauss(0.0, terrain.light_noise_counts)
-        return max(0, min(self.cfg.max_counts, round(total)))
+        sigma = terrain.light_noise_counts
+        if sigma > 0.0:
+            total += rng.gauss(0.0, sigma)
+        # max(0, min(max_counts, counts)), written out: the same value, no builtin calls
+        counts, top = round(total), self._max_counts
+        counts = counts if counts < top else top
+        return counts if counts > 0 else 0
 
 
 class Rangefinder:
@@ -52,6 +61,7 @@ class Rangefinder:
         n = cfg.beam_rays
         self._offsets = [0.0] if n <= 1 else [-half + 2.0 * half * i / (n - 1) for i in range(n)]
         self._max_m = cfg.max_cm / 100.0
+        self._min_cm, self._max_cm = cfg.min_cm, cfg.max_cm
 
     def echo_m(self, world: World, x: float, y: float, bearing_rad: float) -> float:
         """Nearest surface in the cone (m), inf when nothing within max_cm (cacheable)."""
@@ -60,14 +70,16 @@ class Rangefinder:
 
     def measure(self, echo_m: float, terrain: Terrain, rng: random.Random) -> int | None:
         """Distance in cm (min_cm..max_cm) with noise and dropouts, or None for no echo."""
-        cfg = self.cfg
-        if terrain.range_dropout > 0.0 and rng.random() < terrain.range_dropout:
+        dropout = terrain.range_dropout
+        if dropout > 0.0 and rng.random() < dropout:
             return None
         if math.isinf(echo_m):
             return None
         cm = echo_m * 100.0
-        if terrain.range_noise_cm > 0.0:
-            cm += rng.gauss(0.0, terrain.range_noise_cm)
-        if cm > cfg.max_cm:
+        sigma = terrain.range_noise_cm
+        if sigma > 0.0:
+            cm += rng.gauss(0.0, sigma)
+        if cm > self._max_cm:
             return None
-        return max(cfg.min_cm, round(cm))
+        reading, least = round(cm), self._min_cm
+        return reading if reading > least else least  # max(min_cm, reading), written out

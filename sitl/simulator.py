@@ -233,9 +233,9 @@ class Simulator:
 
     def step(self) -> None:
         """Advance one physics tick and emit whatever is due on every link."""
-        self.ticks += 1
-        now = self.time_s = self.ticks * self.dt
+        ticks = self.ticks = self.ticks + 1
         dt = self.dt
+        now = self.time_s = ticks * dt
         if self._delays_possible:
             self._deliver_held(now)
         if not self.ekf_ready and now >= self._ekf_warmup_s:

@@ -72,8 +72,17 @@ class Arena:
 
 
 Obstacle = Circle | Box | Wall
+# collides()'s per-radius tables: circles (x, y, lim²), obstacle segments (x1, y1, dx, dy,
+# mid x, mid y, lim², length²) and boxes (x, y, half diagonal², corners)
+ContactLimits = tuple[
+    list[tuple[float, float, float]],
+    list[tuple[float, float, float, float, float, float, float, float]],
+    list[tuple[float, float, float, list[tuple[float, float]]]],
+]
+_MAX_CONTACT_RADII = 8  # distinct radii whose tables are kept (the rover uses two)
 
 _EPS = 1e-12
+_NEG_EPS = -_EPS
 _REACH_SLACK = 1.0 + 1e-9  # far above the few ulps by which |den| can exceed a segment's length
 
 
@@ -106,8 +115,16 @@ class World:
         for ob in obstacles:
             if isinstance(ob, Wall) and ob.transparent:
                 self._segments.append((ob.x1, ob.y1, ob.x2 - ob.x1, ob.y2 - ob.y1))
-        # per segment: its length, enlarged past any rounding of the ray tests' denominators
-        self._segment_reach = [math.hypot(ex, ey) * _REACH_SLACK for _, _, ex, ey in self._segments]
+        # the segments that can cast a lamp's shadow: the arena walls never sit between two
+        # points inside it, and transparent walls pass light
+        self._shadow_segments = self._segments[self._opaque_from : self._n_opaque]
+        # the ray cast's circles with their radius squared (x, y, r * r)
+        self._ray_circles = [(cx, cy, r * r) for cx, cy, r in self._circles]
+        # the ray cast's segments: (x1, y1, dx, dy, reach), reach being the length enlarged
+        # past any rounding of the ray tests' denominators (one tuple read per segment)
+        self._ray_segments = [
+            (sx, sy, ex, ey, math.hypot(ex, ey) * _REACH_SLACK) for sx, sy, ex, ey in self._segments
+        ]
         # contact tests: obstacle segments with a bounding circle (mid x, mid y, half length)
         self._contact_segments = [
             (sx, sy, ex, ey, sx + ex / 2, sy + ey / 2, math.hypot(ex, ey) / 2, ex * ex + ey * ey)
@@ -118,6 +135,8 @@ class World:
             for ob in obstacles
             if isinstance(ob, Box)
         ]
+        # collides()'s squared contact limits per disc radius (the rover asks with two)
+        self._contact_limits: dict[float, ContactLimits] = {}
 
     def _add_polygon(self, pts: list[tuple[float, float]]) -> None:
         for i, (x1, y1) in enumerate(pts):
@@ -138,12 +157,14 @@ class World:
         Exactly min(ray_distance(...) for each bearing): every ray's hit is computed with the
         same float operations; what the rays share (the offsets to each obstacle) is computed
         once, and one running best serves them all, since only the minimum is wanted."""
-        dirs = [(math.cos(b), math.sin(b)) for b in bearings_rad]
+        cos, sin = math.cos, math.sin
+        dirs = [(cos(b), sin(b)) for b in bearings_rad]
         best = max_m
         hit = False
-        for cx, cy, r in self._circles:
+        eps = _EPS
+        for cx, cy, r2 in self._ray_circles:
             fx, fy = ox - cx, oy - cy
-            c = fx * fx + fy * fy - r * r
+            c = fx * fx + fy * fy - r2
             for dx, dy in dirs:
                 b = fx * dx + fy * dy
                 disc = b * b - c
@@ -155,16 +176,17 @@ class World:
                     t = -b + sq if c < 0.0 else -1.0  # inside the circle: hit the far side
                 if 0.0 <= t < best:
                     best, hit = t, True
-        for (sx, sy, ex, ey), reach in zip(self._segments, self._segment_reach, strict=True):
+        for sx, sy, ex, ey, reach in self._ray_segments:
             qx, qy = sx - ox, sy - oy
             along = qx * ey - qy * ex  # t's numerator: the same for every ray
-            if not -best * reach < along < best * reach:
+            lim = best * reach  # (-best) * reach is exactly -lim: rounding is sign-symmetric
+            if not -lim < along < lim:
                 # the segment's line is at least `best` away (|along| = distance x length, and
                 # |den| <= length): every ray's |t| >= best, so none could be accepted below
                 continue
             for dx, dy in dirs:
                 den = dx * ey - dy * ex
-                if -_EPS < den < _EPS:
+                if _NEG_EPS < den < eps:
                     continue
                 t = along / den
                 if t < 0.0 or t >= best:
@@ -180,16 +202,17 @@ class World:
         length = math.hypot(dx, dy)
         if length < _EPS:
             return False
-        for cx, cy, r in self._circles:
-            t = ((cx - ax) * dx + (cy - ay) * dy) / (length * length)
-            t = min(1.0, max(0.0, t))
+        length2 = length * length
+        for cx, cy, r2 in self._ray_circles:
+            t = ((cx - ax) * dx + (cy - ay) * dy) / length2
+            t = t if t > 0.0 else 0.0  # min(1.0, max(0.0, t)), written out
+            t = t if t < 1.0 else 1.0
             px, py = ax + t * dx - cx, ay + t * dy - cy
-            if px * px + py * py < r * r:
+            if px * px + py * py < r2:
                 return True
-        # the arena walls never sit between two points inside it; transparent walls pass light
-        for sx, sy, ex, ey in self._segments[self._opaque_from : self._n_opaque]:
+        for sx, sy, ex, ey in self._shadow_segments:
             den = dx * ey - dy * ex
-            if -_EPS < den < _EPS:
+            if _NEG_EPS < den < _EPS:
                 continue
             qx, qy = sx - ax, sy - ay
             t = (qx * ey - qy * ex) / den
@@ -207,25 +230,44 @@ class World:
             return True
         if y - radius < a.y_min or y + radius > a.y_max:
             return True
-        for cx, cy, r in self._circles:
-            dx, dy, lim = x - cx, y - cy, r + radius
-            if dx * dx + dy * dy < lim * lim:
+        limits = self._contact_limits.get(radius)
+        if limits is None:
+            limits = self._limits_for(radius)
+        circles, segments, boxes = limits
+        for cx, cy, lim2 in circles:
+            dx, dy = x - cx, y - cy
+            if dx * dx + dy * dy < lim2:
                 return True
         r2 = radius * radius
-        for sx, sy, ex, ey, mx, my, reach, seg2 in self._contact_segments:
-            dx, dy, lim = x - mx, y - my, reach + radius
-            if dx * dx + dy * dy > lim * lim:
+        for sx, sy, ex, ey, mx, my, lim2, seg2 in segments:
+            dx, dy = x - mx, y - my
+            if dx * dx + dy * dy > lim2:
                 continue  # bounding-circle reject: the common case, and cheap
             t = 0.0 if seg2 < _EPS else ((x - sx) * ex + (y - sy) * ey) / seg2
             t = 1.0 if t > 1.0 else (0.0 if t < 0.0 else t)
             px, py = sx + t * ex - x, sy + t * ey - y
             if px * px + py * py < r2:
                 return True
-        for mx, my, reach, poly in self._box_polygons:
+        for mx, my, reach2, poly in boxes:
             dx, dy = x - mx, y - my
-            if dx * dx + dy * dy < reach * reach and _inside_polygon(x, y, poly):
+            if dx * dx + dy * dy < reach2 and _inside_polygon(x, y, poly):
                 return True
         return False
+
+    def _limits_for(self, radius: float) -> ContactLimits:
+        """collides()'s tables for one disc radius: each limit squared as the plain test
+        squares it, lim = reach + radius then lim * lim (the same floats, worked out once)."""
+        circles = [(cx, cy, (r + radius) * (r + radius)) for cx, cy, r in self._circles]
+        segments = [
+            (sx, sy, ex, ey, mx, my, (reach + radius) * (reach + radius), seg2)
+            for sx, sy, ex, ey, mx, my, reach, seg2 in self._contact_segments
+        ]
+        boxes = [(mx, my, reach * reach, poly) for mx, my, reach, poly in self._box_polygons]
+        limits = (circles, segments, boxes)
+        if len(self._contact_limits) >= _MAX_CONTACT_RADII:
+            self._contact_limits.clear()  # a caller sweeping radii: keep the table bounded
+        self._contact_limits[radius] = limits
+        return limits
 
     def nearest_lamp(self, x: float, y: float) -> tuple[Lamp | None, float]:
         """The closest lamp and its distance (None, inf when the world has none)."""
