@@ -161,7 +161,7 @@ class World:
         dirs = [(cos(b), sin(b)) for b in bearings_rad]
         best = max_m
         hit = False
-        eps = _EPS
+        neg_eps, eps = _NEG_EPS, _EPS
         for cx, cy, r2 in self._ray_circles:
             fx, fy = ox - cx, oy - cy
             c = fx * fx + fy * fy - r2
@@ -186,7 +186,7 @@ class World:
                 continue
             for dx, dy in dirs:
                 den = dx * ey - dy * ex
-                if _NEG_EPS < den < eps:
+                if neg_eps < den < eps:
                     continue
                 t = along / den
                 if t < 0.0 or t >= best:
