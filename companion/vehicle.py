@@ -54,8 +54,11 @@ def _hud_sane(msg: Any) -> bool:
     return 0 <= msg.heading <= 360
 
 
-# per message type: what a healthy autopilot's message satisfies (see Vehicle._plausible)
+# per message type: what a healthy autopilot's message satisfies; others are dropped whole
+# (a non-finite ATTITUDE would become a NaN heading, and a NaN setpoint)
 _SANE: dict[str, Callable[[Any], bool]] = {"ATTITUDE": _attitude_sane, "VFR_HUD": _hud_sane}
+# a message type's plausibility check (None: none) and its handlers, in order
+_Route = tuple[Callable[[Any], bool] | None, tuple[Callable[[Any], None], ...]]
 
 
 class VehicleError(Exception):
@@ -154,8 +157,8 @@ class Vehicle:
             "STATUSTEXT": self._on_statustext,
             "PARAM_VALUE": self._on_param,
         }
-        # message type -> its handlers (see _route), filled in as types first arrive
-        self._routes: dict[str, tuple[Callable[[Any], None], ...]] = {}
+        # message type -> its check and handlers (see _route), filled in as types first arrive
+        self._routes: dict[str, _Route] = {}
         # the figures every pump reads (the configuration is frozen)
         self._poll_s = config.link.poll_s
         self._link_loss_timeout_s = config.link.link_loss_timeout_s
@@ -178,29 +181,42 @@ class Vehicle:
             return None
         self._last_rx_wall = self._wall()
         mtype = msg.get_type()
-        t = vars(msg).get("time_boot_ms")  # a field: in the instance dict when the type has it
-        if not self._plausible(msg, mtype, t):
+        route = self._routes.get(mtype)
+        if route is None:
+            route = self._route(mtype)
+        sane, handlers = route
+        if sane is not None and not sane(msg):
             self.telemetry_rejected += 1
             return None
+        t = vars(msg).get("time_boot_ms")  # a field: in the instance dict when the type has it
+        time_s = self.time_s
+        if t is not None:
+            t_s = t / 1000.0
+            if time_s is None or t_s <= time_s + self._clock_leap_s:
+                if self._leap:
+                    self._leap.clear()
+            elif not self._leap_confirmed(t_s):
+                self.telemetry_rejected += 1
+                return None
+            if time_s is None or t_s > time_s:
+                self.time_s = time_s = t_s
         self.last[mtype] = msg
-        if t is not None and (self.time_s is None or t / 1000.0 > self.time_s):
-            self.time_s = t / 1000.0
-        route = self._routes.get(mtype)
-        for handler in self._route(mtype) if route is None else route:
+        for handler in handlers:
             handler(msg)
         if (
             self.in_control
             and self.setpoint is not None
-            and self.time_s is not None
-            and self.time_s >= self._next_keepalive
+            and time_s is not None  # (no handler moves the clock: this is self.time_s)
+            and time_s >= self._next_keepalive
         ):
             self._send_setpoint()  # the keep-alive is due by the vehicle clock
         return msg
 
-    def _route(self, mtype: str) -> tuple[Callable[[Any], None], ...]:
-        """Who handles a message type, in order: the facade's handler, then the sensors'."""
+    def _route(self, mtype: str) -> _Route:
+        """What a message type meets: its plausibility check (see `_SANE`), then its handlers
+        in order, the facade's and then the sensors'."""
         handlers = (self._handlers.get(mtype), self.sensors.handler_for(mtype))
-        route = tuple(h for h in handlers if h is not None)
+        route = (_SANE.get(mtype), tuple(h for h in handlers if h is not None))
         self._routes[mtype] = route
         return route
 
@@ -210,30 +226,20 @@ class Vehicle:
             self.in_control = False
             raise LinkLost(f"no message from the autopilot for {self._link_loss_timeout_s} s")
 
-    def _plausible(self, msg: Any, mtype: str, t: int | None) -> bool:
-        """False for what no healthy autopilot sends; such a message is dropped whole.
+    def _leap_confirmed(self, t_s: float) -> bool:
+        """Whether a time_boot_ms leap to `t_s` (s) counts; until then its message is dropped.
 
-        A non-finite ATTITUDE would become a NaN heading (and a NaN setpoint). A time_boot_ms
-        `t` far ahead of the vehicle clock would freeze every vehicle-time wait (nothing after
-        it is 'later'), so a leap counts only once several messages in a row agree on it, as
+        Non-finite ATTITUDE and the like are dropped before this (see `_SANE`). A time_boot_ms
+        far ahead of the vehicle clock would freeze every vehicle-time wait (nothing after it
+        is 'later'), so a leap counts only once several messages in a row agree on it, as
         they do after a link outage; a lone CRC-valid garbage frame never moves the clock.
         """
-        sane = _SANE.get(mtype)
-        if sane is not None and not sane(msg):
-            return False
-        if t is None:
-            return True
-        leap_s = self._clock_leap_s
-        if self.time_s is None or t / 1000.0 <= self.time_s + leap_s:
-            if self._leap:
-                self._leap.clear()
-            return True
-        t_s = t / 1000.0
-        if self._leap and abs(t_s - self._leap[-1]) > leap_s:
-            self._leap.clear()
-        self._leap.append(t_s)
-        if len(self._leap) >= self._clock_leap_confirm:
-            self._leap.clear()
+        leap = self._leap
+        if leap and abs(t_s - leap[-1]) > self._clock_leap_s:
+            leap.clear()
+        leap.append(t_s)
+        if len(leap) >= self._clock_leap_confirm:
+            leap.clear()
             return True
         return False
 
@@ -255,17 +261,19 @@ class Vehicle:
             return True
         start = self.time_s
         wall_start = self._wall()
+        pump = self.pump  # bound once: this loop runs for every message
         while True:
-            self.pump()
+            pump()
             if predicate():
                 return True
-            if self.time_s is None:
+            time_s = self.time_s
+            if time_s is None:
                 # No vehicle clock yet (no time-stamped message): only then wall time bounds it.
                 if self._wall() - wall_start >= timeout_s:
                     return False
             elif start is None:
-                start = self.time_s
-            elif self.time_s - start >= timeout_s:
+                start = time_s
+            elif time_s - start >= timeout_s:
                 return False
 
     def sleep(self, duration_s: float) -> None:
@@ -679,7 +687,7 @@ class Vehicle:
         """Current heading, 0..360 clockwise from north (ATTITUDE yaw, else VFR_HUD)."""
         att = self.last.get("ATTITUDE")
         if att is not None:
-            return wrap_deg(math.degrees(att.yaw))
+            return math.degrees(att.yaw) % 360.0  # wrap_deg, inline: polled after every message
         hud = self.last.get("VFR_HUD")
         if hud is not None:
             return wrap_deg(float(hud.heading))
