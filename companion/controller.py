@@ -254,11 +254,10 @@ class _Run:
             v.set_target(target, 0.0)
             self.latency_s.append(time.perf_counter() - wall0)
             look_from = self._look_ahead()  # the head move overlaps the turn
+            # bound once: the predicate is polled after every message
+            heading, tolerance, stop = v.heading_deg, st.turn_tolerance_deg, self.stop_requested
             turned = v.wait_until(
-                lambda: (
-                    abs(heading_error_deg(target, v.heading_deg())) <= st.turn_tolerance_deg
-                    or self.stop_requested()
-                ),
+                lambda: abs(heading_error_deg(target, heading())) <= tolerance or stop(),
                 st.turn_timeout_s,
             )
             self._check_stop()
@@ -270,14 +269,15 @@ class _Run:
         t_drive = v.time_s or 0.0
         end = t_drive + m.step_s
         rng = self.sensors.range
+        zone0_cm, stop = m.zone0_cm, self.stop_requested  # bound once: polled per message
 
         def blocked() -> bool:
             if look_from is None:
                 return False  # the head is not looking ahead: no cut-short evidence
             r = rng.latest
-            return r is not None and r.time_s >= look_from and r.value <= m.zone0_cm
+            return r is not None and r.time_s >= look_from and r.value <= zone0_cm
 
-        v.wait_until(lambda: (v.time_s or 0.0) >= end or blocked() or self.stop_requested(),
+        v.wait_until(lambda: (v.time_s or 0.0) >= end or blocked() or stop(),
                      m.step_s + 1.0)  # fmt: skip
         cut = blocked()
         v.set_target(target, 0.0)
