@@ -199,6 +199,119 @@ class Outgoing:
         return self.packer.cls.msgname
 
 
+# incoming unsigned MAVLink2 frames: marker, len, incompat, compat, seq, sysid, compid, msgid
+_RX_HEADER = struct.Struct("<xBBBBBBHB")  # pymavlink's mav20_unpacker, the marker skipped
+_V2_MARKER = mav.PROTOCOL_MARKER_V2
+_V2_OVERHEAD = mav.HEADER_LEN_V2 + 2  # header (marker included) and CRC around the payload
+_V2_HEADER_LEN = mav.HEADER_LEN_V2
+_MSGID_HIGH_SHIFT = 16
+_CRC_LEN = 2
+_PAYLOAD_COPY_START = 6  # decode() keeps msgbuf[6:-2] as _payload (sic), so do we
+
+
+class _DecodePlan:
+    """How pymavlink's `MAVLink.decode` turns one message type's wire tuple into its
+    constructor arguments, worked out once: the same index arithmetic over `orders` and
+    `lengths`, with char fields (unpacked as one bytes item) kept whole and NUL-stripped."""
+
+    __slots__ = ("cls", "extra", "pick", "size", "texts", "unpack")
+
+    def __init__(self, cls: type) -> None:
+        self.cls = cls
+        self.extra = bytes((cls.crc_extra,))
+        self.size = cls.unpacker.size
+        self.unpack = cls.unpacker.unpack
+        lengths = cls.lengths
+        sample = self.unpack(bytes(self.size))  # the item kinds are fixed by the format
+        picks: list[int | slice] = []
+        texts = []
+        for i, order in enumerate(cls.orders):
+            count = lengths[order]
+            tip = sum(lengths[:order])
+            if type(sample[tip]) is bytes:
+                texts.append(i)
+            picks.append(
+                tip if count == 1 or type(sample[tip]) is bytes else slice(tip, tip + count)
+            )
+        self.texts = tuple(texts)
+        self.pick = _picker(picks)
+
+    def message(self, t: tuple[Any, ...]) -> mav.MAVLink_message:
+        """The message object decode() builds from the unpacked payload `t`."""
+        args = self.pick(t)
+        if self.texts:
+            args = list(args)
+            for i in self.texts:
+                args[i] = args[i].rstrip(b"\x00")
+        return self.cls(*args)
+
+
+def _picker(picks: Sequence[int | slice]) -> Any:
+    """Constructor arguments from the wire tuple: one C call when there are no arrays."""
+    if all(type(p) is int for p in picks):
+        get = operator.itemgetter(*picks)
+        return get if len(picks) > 1 else (lambda t: (get(t),))
+
+    def pick(t: tuple[Any, ...]) -> list[Any]:
+        return [t[p] if type(p) is int else list(t[p]) for p in picks]
+
+    return pick
+
+
+_DECODE_PLANS: dict[int, _DecodePlan] = {}
+
+
+def _decode_plan(msgid: int) -> _DecodePlan | None:
+    """The plan of a message id pymavlink knows (None: decode() makes MAVLink_unknown)."""
+    plan = _DECODE_PLANS.get(msgid)
+    if plan is None:
+        cls = mav.mavlink_map.get(msgid)
+        if cls is None:
+            return None
+        plan = _DECODE_PLANS[msgid] = _DecodePlan(cls)
+    return plan
+
+
+def decode_unsigned_v2(data: bytes, start: int) -> mav.MAVLink_message | None:
+    """The complete unsigned MAVLink2 frame at data[start:] decoded exactly as pymavlink's
+    parser and `MAVLink.decode` (on a link without signing) would; None for anything else
+    (another marker, signed or unknown incompat flags, a partial frame, an id pymavlink does
+    not know, a bad CRC), which the caller leaves to pymavlink."""
+    n = len(data)
+    if (
+        n - start < _V2_OVERHEAD
+        or data[start] != _V2_MARKER
+        or data[start + 2]
+        or _FAST_CRC is None
+    ):
+        return None
+    end = start + _V2_OVERHEAD + data[start + 1]
+    if end > n:
+        return None
+    mlen, incompat, compat, seq, sysid, compid, low, high = _RX_HEADER.unpack_from(data, start)
+    msgid = low | high << _MSGID_HIGH_SHIFT
+    plan = _DECODE_PLANS.get(msgid) or _decode_plan(msgid)
+    if plan is None:
+        return None
+    crc = data[end - 2] | data[end - 1] << 8
+    if _FAST_CRC(data[start + 1 : end - _CRC_LEN] + plan.extra, _CRC_INIT) != crc:
+        return None
+    frame = bytearray(data[start:end])
+    payload = frame[_V2_HEADER_LEN:-_CRC_LEN]
+    if len(payload) != plan.size:  # decode() zero-pads a trimmed payload, cuts a long one
+        payload = payload[: plan.size] + bytes(max(0, plan.size - len(payload)))
+    try:
+        msg = plan.message(plan.unpack(payload))
+    except Exception:  # decode() turns this into MAVLink_bad_data: let it
+        return None
+    msg._signed = False
+    msg._msgbuf = frame
+    msg._payload = frame[_PAYLOAD_COPY_START:-_CRC_LEN]
+    msg._crc = crc
+    msg._header = mav.MAVLink_header(msgid, incompat, compat, mlen, seq, sysid, compid)
+    return msg
+
+
 def frame_v2(msg: mav.MAVLink_message | Outgoing, seq: int, sysid: int, compid: int) -> bytes:
     """An unsigned MAVLink2 frame, byte-identical to pymavlink's `msg.pack(mav)`."""
     if type(msg) is Outgoing:
@@ -295,28 +408,54 @@ class Link:
     # --- bytes in ----------------------------------------------------------------------------
 
     def feed(self, data: bytes, now: float) -> list[mav.MAVLink_message]:
-        """Parse client bytes; returns the messages to handle now (faults may hold some back)."""
+        """Parse client bytes; returns the messages to handle now (faults may hold some back).
+
+        Whole unsigned MAVLink2 frames are cut and decoded here (`decode_unsigned_v2`), with
+        the parser's counters kept as pymavlink keeps them; from the first byte that is not
+        such a frame on (or with bytes already buffered, or signing on) pymavlink parses."""
         if self.closed:
             return []
         out: list[mav.MAVLink_message] = []
-        parse = self.mav.parse_char
+        m = self.mav
+        start = 0
+        if not m.buf_len() and m.signing.secret_key is None and m.callback is None:
+            n = len(data)
+            while start < n:
+                msg = decode_unsigned_v2(data, start)
+                if msg is None:
+                    break
+                start += len(msg._msgbuf)
+                m.total_packets_received += 1
+                self._accept(msg, now, out)
+            if start:
+                m.total_bytes_received += start
+                m.expected_length = _V2_OVERHEAD  # where pymavlink leaves it after a frame
+                m.have_prefix_error = False
+                if start == n:
+                    return out
+                data = data[start:]
+        parse = m.parse_char
         msg = parse(data)
         while msg is not None:
             if isinstance(msg, mav.MAVLink_bad_data):
                 self.bad_packets += 1
             else:
-                self.received += 1
-                when = self.faults.incoming(now) if self.faults.active else now
-                if when is not None:
-                    self.active = True
-                    if when <= now:
-                        out.append(msg)
-                    else:
-                        self._in_delayed.append((when, msg))
+                self._accept(msg, now, out)
             # more only from bytes still buffered: with robust parsing, parse_char(b"") on an
             # empty buffer changes nothing and returns None (and costs a tenth of a decode)
-            msg = parse(b"") if self.mav.buf_len() else None
+            msg = parse(b"") if m.buf_len() else None
         return out
+
+    def _accept(self, msg: mav.MAVLink_message, now: float, out: list[mav.MAVLink_message]) -> None:
+        """A valid client packet: counted, then handled now or held back by a fault."""
+        self.received += 1
+        when = self.faults.incoming(now) if self.faults.active else now
+        if when is not None:
+            self.active = True
+            if when <= now:
+                out.append(msg)
+            else:
+                self._in_delayed.append((when, msg))
 
     @property
     def holds_incoming(self) -> bool:
