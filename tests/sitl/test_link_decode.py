@@ -1,7 +1,9 @@
 """Link.feed's own cut-and-decode of unsigned MAVLink2 frames must give exactly what
 pymavlink's parser gives: the same message objects (every attribute, header included), the
 same parser counters and the same link counters, for every message type and for the bytes it
-leaves to pymavlink (MAVLink1, signed frames, junk, bad CRCs, unknown ids, split frames)."""
+leaves to pymavlink (MAVLink1, signed frames, junk, bad CRCs, unknown ids, split frames).
+The way out too: frame_v2 (from message objects and from Packer) against pymavlink's pack()
+for every message type, so the frames this suite decodes are also the ones the link sends."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.config import load_config
 from sitl.faults import FaultInjector
-from sitl.link import Link, decode_unsigned_v2
+from sitl.link import Link, Packer, decode_unsigned_v2, frame_v2
 
 SAMPLES_PER_TYPE = 6
 ZERO_CHANCE = 0.4  # zeros exercise MAVLink2's trailing-zero truncation
@@ -198,3 +200,21 @@ def test_signed_frames_and_signing_links() -> None:
     chunks = [signed[0] + frames[0], frames[1], signed[1], *frames[2:]]
     _assert_same(chunks)  # a link without signing: signed frames are pymavlink's
     _assert_same(chunks, signed=True)  # a signing link: pymavlink checks everything
+
+
+@pytest.mark.parametrize("seed", [8, 9])
+def test_frame_v2_of_every_type_equals_pymavlink_pack(seed: int) -> None:
+    rng = random.Random(seed)
+    for msgid in sorted(mav.mavlink_map):
+        cls = mav.mavlink_map[msgid]
+        args = _args(rng, cls)
+        seq = rng.randint(0, 255)
+        encoder = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        encoder.seq = seq
+        want = bytes(cls(*args).pack(encoder))
+        assert frame_v2(cls(*args), seq, 1, 1) == want, cls.msgname
+        try:
+            packer = Packer(cls)
+        except TypeError:  # constructor arguments that are not its fields
+            continue
+        assert frame_v2(packer(*args), seq, 1, 1) == want, cls.msgname
