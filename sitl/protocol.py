@@ -12,12 +12,18 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.autopilot import UNSIGNED_ACCEPT_LIST
+from sitl.link import Packer
 
 if TYPE_CHECKING:
     from sitl.link import Link
     from sitl.simulator import Simulator
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink signing timestamps count from 2015-01-01
+
+# replies packed straight from their fields (sitl.link.Packer), as the telemetry is
+COMMAND_ACK = Packer(mav.MAVLink_command_ack_message)
+PARAM_VALUE = Packer(mav.MAVLink_param_value_message)
+TIMESYNC = Packer(mav.MAVLink_timesync_message)
 
 
 class Protocol:
@@ -49,9 +55,7 @@ class Protocol:
             else:
                 p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
             result = ap.command(link, m.command, p, is_int)
-            ack = mav.MAVLink_command_ack_message(
-                m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
-            )
+            ack = COMMAND_ACK(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
             link.send(ack, self.sim.time_s)
         elif mid == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
             if self._for_us(m.target_system):
@@ -86,7 +90,7 @@ class Protocol:
         elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
             if m.tc1 == 0:
                 now_ns = max(1, round(self.sim.time_s * 1e9))  # tc1 = 0 would read as a request
-                link.send(mav.MAVLink_timesync_message(now_ns, m.ts1), self.sim.time_s)
+                link.send(TIMESYNC(now_ns, m.ts1), self.sim.time_s)
         elif mid == mav.MAVLINK_MSG_ID_SETUP_SIGNING:
             self._setup_signing(m)
 
@@ -111,9 +115,7 @@ class Protocol:
         if entry is None:
             return  # ArduPilot stays silent about names it does not have
         name, value, ptype, index = entry
-        msg = mav.MAVLink_param_value_message(
-            name.encode("ascii"), value, ptype, len(self.sim.params), index
-        )
+        msg = PARAM_VALUE(name.encode("ascii"), value, ptype, len(self.sim.params), index)
         link.send(msg, self.sim.time_s)
 
     # --- requests from commands ------------------------------------------------------------
