@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import collections
 import hashlib
-import heapq
 import inspect
-import math
 import operator
 import random
 import struct
@@ -41,8 +39,6 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     ),
 }
 DEFAULT_STREAM_HZ = 1.0  # ArduPilot Rover's SRn_* defaults
-_DUE_SLACK_S = 1e-9  # a stream is due this much before its time (float drift)
-_POSITION = operator.itemgetter(1)  # a schedule item's position in Link.streams
 
 
 _FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
@@ -362,43 +358,22 @@ class Link:
         self._in_delayed: collections.deque[tuple[float, mav.MAVLink_message]] = collections.deque()
         # message id -> [interval_s, next_due]; interval 0 = not streamed
         self.streams: dict[int, list[float]] = {}
-        # the streamed ones by next_due: (next_due, position in streams, revision, id); an
-        # item whose revision is not the stream's current one is stale (rescheduled since)
-        self._schedule: list[tuple[float, int, int, int]] = []
-        self._position: dict[int, int] = {}
-        self._revision: dict[int, int] = {}
         self.next_stream_due = now
-        self._add_stream(mav.MAVLINK_MSG_ID_HEARTBEAT, 1.0, now)  # 1 Hz from the first tick
+        self.streams[mav.MAVLINK_MSG_ID_HEARTBEAT] = [1.0, now]  # 1 Hz from the first tick
         for msgs in STREAM_GROUPS.values():
             for i, msgid in enumerate(msgs):
-                self._add_stream(msgid, 1.0 / DEFAULT_STREAM_HZ, now + 0.01 * (i + 1))
+                self.streams[msgid] = [1.0 / DEFAULT_STREAM_HZ, now + 0.01 * (i + 1)]
         self.param_queue: collections.deque[int] = collections.deque()
         self.requested: collections.deque[int] = collections.deque()  # REQUEST_MESSAGE ids
 
     # --- streams -----------------------------------------------------------------------------
 
-    def _add_stream(self, msgid: int, interval_s: float, next_due: float) -> None:
-        """A stream not seen before, last in the order streams are served within a tick."""
-        self.streams[msgid] = [interval_s, next_due]
-        self._position[msgid] = len(self._position)
-        self._revision[msgid] = 0
-        if interval_s > 0:
-            heapq.heappush(self._schedule, (next_due, self._position[msgid], 0, msgid))
-
     def set_interval(self, msgid: int, interval_s: float, now: float) -> None:
         """interval_s > 0 streams, 0 stops (both as SET_MESSAGE_INTERVAL leaves them)."""
-        next_due = now + interval_s if interval_s > 0 else now
-        entry = self.streams.get(msgid)
-        if entry is None:
-            self._add_stream(msgid, interval_s, next_due)
-        else:
-            entry[0] = interval_s
-            entry[1] = next_due
-            revision = self._revision[msgid] = self._revision[msgid] + 1
-            if interval_s > 0:
-                item = (next_due, self._position[msgid], revision, msgid)
-                heapq.heappush(self._schedule, item)
-        self.next_stream_due = min(self.next_stream_due, next_due)
+        entry = self.streams.setdefault(msgid, [0.0, now])
+        entry[0] = interval_s
+        entry[1] = now + interval_s if interval_s > 0 else now
+        self.next_stream_due = min(self.next_stream_due, entry[1])
 
     def set_group_rate(self, group: int, rate_hz: float, now: float) -> None:
         """REQUEST_DATA_STREAM: one rate for a whole ArduPilot stream group (or all)."""
@@ -412,33 +387,24 @@ class Link:
                 self.set_interval(msgid, 1.0 / rate_hz if rate_hz > 0 else 0.0, now)
 
     def due_streams(self, now: float) -> list[int]:
-        """Message ids due now, in the order of `streams`; advances their schedules (no
-        catch-up bursts after a stall). Only the due streams are touched: they come off the
-        top of the schedule, the rest stay where they are."""
+        """Message ids due now; advances their schedules (no catch-up bursts after a stall)."""
         if now < self.next_stream_due:
             return []
-        schedule = self._schedule
-        revision = self._revision
-        due_items = []
-        while schedule and now >= schedule[0][0] - _DUE_SLACK_S:
-            item = heapq.heappop(schedule)
-            if item[2] == revision[item[3]]:
-                due_items.append(item)
-        if len(due_items) > 1:
-            due_items.sort(key=_POSITION)
         due = []
-        for _, position, rev, msgid in due_items:
-            entry = self.streams[msgid]
+        soonest = float("inf")
+        for msgid, entry in self.streams.items():
             interval, t = entry
-            due.append(msgid)
-            t += interval
-            if t <= now:
-                t = now + interval
-            entry[1] = t
-            heapq.heappush(schedule, (t, position, rev, msgid))
-        while schedule and schedule[0][2] != revision[schedule[0][3]]:
-            heapq.heappop(schedule)  # a stale top would stand for a time nothing is due
-        self.next_stream_due = schedule[0][0] if schedule else math.inf
+            if interval <= 0.0:
+                continue
+            if now >= t - 1e-9:
+                due.append(msgid)
+                t += interval
+                if t <= now:
+                    t = now + interval
+                entry[1] = t
+            if t < soonest:  # min(soonest, t) without the call: ~14 streams per due tick
+                soonest = t
+        self.next_stream_due = soonest
         return due
 
     # --- bytes in ----------------------------------------------------------------------------
