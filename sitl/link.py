@@ -249,13 +249,19 @@ class _DecodePlan:
 
 
 def _picker(picks: Sequence[int | slice]) -> Any:
-    """Constructor arguments from the wire tuple: one C call when there are no arrays."""
-    if all(type(p) is int for p in picks):
-        get = operator.itemgetter(*picks)
-        return get if len(picks) > 1 else (lambda t: (get(t),))
+    """Constructor arguments from the wire tuple: one C call for the scalars (an array
+    field's first element stands in for it), then each array field as its list."""
+    tips = [p if type(p) is int else p.start for p in picks]
+    get = operator.itemgetter(*tips) if len(tips) > 1 else (lambda t: (t[tips[0]],))
+    arrays = [(i, p) for i, p in enumerate(picks) if type(p) is slice]
+    if not arrays:
+        return get
 
     def pick(t: tuple[Any, ...]) -> list[Any]:
-        return [t[p] if type(p) is int else list(t[p]) for p in picks]
+        args = list(get(t))
+        for i, span in arrays:
+            args[i] = list(t[span])
+        return args
 
     return pick
 
@@ -300,8 +306,11 @@ def decode_unsigned_v2(data: bytes, start: int) -> mav.MAVLink_message | None:
         return None
     frame = bytearray(data[start:end])
     payload = frame[_V2_HEADER_LEN:-_CRC_LEN]
-    if len(payload) != plan.size:  # decode() zero-pads a trimmed payload, cuts a long one
-        payload = payload[: plan.size] + bytes(max(0, plan.size - len(payload)))
+    size = plan.size
+    if len(payload) < size:  # decode() zero-pads a trimmed payload...
+        payload = payload.ljust(size, b"\x00")
+    elif len(payload) > size:  # ...and cuts a long one
+        payload = payload[:size]
     try:
         msg = plan.message(plan.unpack(payload))
     except Exception:  # decode() turns this into MAVLink_bad_data: let it
