@@ -150,6 +150,8 @@ class Vehicle:
         self.stalls = 0
         self.telemetry_rejected = 0  # implausible messages dropped (see _plausible)
         self._leap: list[float] = []  # consecutive time_boot_ms leaps awaiting confirmation
+        self._behind: list[float] = []  # consecutive time_boot_ms far behind the clock
+        self.clock_rebases = 0  # times the clock was re-based to a confirmed earlier time
         self._ack_watch: set[int] = set()
         self._handlers: dict[str, Callable[[Any], None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -195,7 +197,12 @@ class Vehicle:
             if time_s is None or t_s <= time_s + self._clock_leap_s:
                 if self._leap:
                     self._leap.clear()
-            elif not self._leap_confirmed(t_s):
+                if time_s is not None and t_s < time_s - self._clock_leap_s:
+                    if self._agreeing(self._behind, t_s):
+                        time_s = self._rebase(t_s)
+                elif self._behind:
+                    self._behind.clear()
+            elif not self._agreeing(self._leap, t_s):
                 self.telemetry_rejected += 1
                 return None
             if time_s is None or t_s > time_s:
@@ -226,22 +233,34 @@ class Vehicle:
             self.in_control = False
             raise LinkLost(f"no message from the autopilot for {self._link_loss_timeout_s} s")
 
-    def _leap_confirmed(self, t_s: float) -> bool:
-        """Whether a time_boot_ms leap to `t_s` (s) counts; until then its message is dropped.
+    def _agreeing(self, run: list[float], t_s: float) -> bool:
+        """Whether a time_boot_ms jump to `t_s` (s) counts, once `clock_leap_confirm`
+        messages in a row agree on it (`run` holds the run so far).
 
         Non-finite ATTITUDE and the like are dropped before this (see `_SANE`). A time_boot_ms
         far ahead of the vehicle clock would freeze every vehicle-time wait (nothing after it
-        is 'later'), so a leap counts only once several messages in a row agree on it, as
-        they do after a link outage; a lone CRC-valid garbage frame never moves the clock.
+        is 'later'), so a leap counts only once several messages agree on it, as they do
+        after a link outage; a lone CRC-valid garbage frame never moves the clock, and a
+        message of a leap not yet confirmed is dropped. Far *behind* is what an autopilot
+        reboot (time_boot_ms from 0) or a garbage first clock looks like: those messages are
+        kept, and the clock is re-based once enough agree (`_rebase`).
         """
-        leap = self._leap
-        if leap and abs(t_s - leap[-1]) > self._clock_leap_s:
-            leap.clear()
-        leap.append(t_s)
-        if len(leap) >= self._clock_leap_confirm:
-            leap.clear()
+        if run and abs(t_s - run[-1]) > self._clock_leap_s:
+            run.clear()
+        run.append(t_s)
+        if len(run) >= self._clock_leap_confirm:
+            run.clear()
             return True
         return False
+
+    def _rebase(self, t_s: float) -> float:
+        """Move the vehicle clock back to `t_s`: without it every vehicle-time wait would
+        hang after an autopilot reboot. Waits in progress restart their timeout on the new
+        clock (`wait_until`), a `sleep` ends, and the setpoint keep-alive is due at once."""
+        self.time_s = t_s
+        self.clock_rebases += 1
+        self._next_keepalive = t_s
+        return t_s
 
     def _check_watchdog(self, now: float) -> None:
         limit = self._stall_timeout_s
@@ -260,6 +279,7 @@ class Vehicle:
         if predicate():
             return True
         start = self.time_s
+        rebases = self.clock_rebases
         wall_start = self._wall()
         pump = self.pump  # bound once: this loop runs for every message
         while True:
@@ -275,13 +295,19 @@ class Vehicle:
                 start = time_s
             elif time_s - start >= timeout_s:
                 return False
+            elif self.clock_rebases != rebases:  # the clock went back: time out on the new one
+                start, rebases = time_s, self.clock_rebases
 
     def sleep(self, duration_s: float) -> None:
         """Pass `duration_s` of vehicle time (keep-alive and control checks continue)."""
         while self.time_s is None:
             self.pump()
         end = self.time_s + duration_s
-        self.wait_until(lambda: self.time_s >= end, duration_s + self._keepalive_period)
+        rebases = self.clock_rebases  # a re-based clock says nothing of the time left: stop
+        self.wait_until(
+            lambda: self.time_s >= end or self.clock_rebases != rebases,
+            duration_s + self._keepalive_period,
+        )
 
     # -- message handlers -------------------------------------------------------------------
 

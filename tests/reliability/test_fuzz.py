@@ -66,6 +66,38 @@ def test_one_crc_valid_frame_with_a_far_future_clock_does_not_freeze_vehicle_tim
         vehicle.link.close()
 
 
+def test_a_garbage_first_clock_is_re_based_once_honest_time_agrees(tcp_peer):
+    vehicle, peer = _vehicle(tcp_peer)
+    try:
+        peer.send(mavlink.MAVLink_system_time_message(0, 0xFFFFFFFF))  # the very first clock
+        for t in range(1000, 1500, 50):
+            peer.send(mavlink.MAVLink_system_time_message(0, t))
+        _pump_until(vehicle, lambda: vehicle.time_s == 1.45)
+        # five agreeing messages far behind move the clock back; it then runs on
+        assert vehicle.clock_rebases == 1 and vehicle.time_s == 1.45
+        assert vehicle.telemetry_rejected == 0  # nothing honest was dropped
+    finally:
+        vehicle.link.close()
+
+
+def test_a_sleep_across_an_autopilot_reboot_ends_instead_of_hanging(tcp_peer):
+    vehicle, peer = _vehicle(tcp_peer)
+    try:
+        for t in (100_000, 100_050):
+            peer.send(mavlink.MAVLink_system_time_message(0, t))
+        _pump_until(vehicle, lambda: vehicle.time_s == 100.05)
+        for t in range(500, 3000, 50):  # rebooted: time_boot_ms starts again near 0
+            peer.send(mavlink.MAVLink_system_time_message(0, t))
+        vehicle.sleep(1.0)  # was 100.05 -> 101.05: would wait for a time that never comes
+        assert vehicle.clock_rebases == 1
+        assert vehicle.time_s == 0.7  # the fifth message of the new clock re-based it
+        # a vehicle-time timeout after the reboot counts on the new clock
+        assert not vehicle.wait_until(lambda: False, 1.0)
+        assert 1.7 <= vehicle.time_s < 1.8
+    finally:
+        vehicle.link.close()
+
+
 def test_non_finite_attitude_never_becomes_the_heading(tcp_peer):
     vehicle, peer = _vehicle(tcp_peer)
     try:

@@ -90,6 +90,19 @@ class ReferenceVehicle(Vehicle):
         if self.time_s is None or t / 1000.0 <= self.time_s + leap_s:
             if self._leap:
                 self._leap.clear()
+            if self.time_s is not None and t / 1000.0 < self.time_s - leap_s:
+                # far behind (a reboot): kept; the clock goes back once enough agree
+                behind = self._behind
+                if behind and abs(t / 1000.0 - behind[-1]) > leap_s:
+                    behind.clear()
+                behind.append(t / 1000.0)
+                if len(behind) >= self._clock_leap_confirm:
+                    behind.clear()
+                    self.time_s = t / 1000.0
+                    self.clock_rebases += 1
+                    self._next_keepalive = self.time_s
+            else:
+                self._behind.clear()
             return True
         t_s = t / 1000.0
         if self._leap and abs(t_s - self._leap[-1]) > leap_s:
@@ -153,6 +166,8 @@ def state(v: Vehicle) -> tuple:
         v.time_s,
         v.telemetry_rejected,
         list(v._leap),
+        list(v._behind),
+        v.clock_rebases,
         {k: id(m) for k, m in v.last.items()},
         v.mode,
         v.armed,
