@@ -148,7 +148,7 @@ class Vehicle:
         self._acks: dict[int, Any] = {}  # command id -> latest COMMAND_ACK
         self.async_failures: list[str] = []
         self.stalls = 0
-        self.telemetry_rejected = 0  # implausible messages dropped (see _plausible)
+        self.telemetry_rejected = 0  # implausible messages dropped (see _SANE and _agreeing)
         self._leap: list[float] = []  # consecutive time_boot_ms leaps awaiting confirmation
         self._behind: list[float] = []  # consecutive time_boot_ms far behind the clock
         self.clock_rebases = 0  # times the clock was re-based to a confirmed earlier time
@@ -194,17 +194,20 @@ class Vehicle:
         time_s = self.time_s
         if t is not None:
             t_s = t / 1000.0
-            if time_s is None or t_s <= time_s + self._clock_leap_s:
-                if self._leap:
-                    self._leap.clear()
-                if time_s is not None and t_s < time_s - self._clock_leap_s:
-                    if self._agreeing(self._behind, t_s):
-                        time_s = self._rebase(t_s)
-                elif self._behind:
-                    self._behind.clear()
-            elif not self._agreeing(self._leap, t_s):
-                self.telemetry_rejected += 1
-                return None
+            if time_s is not None:  # (the first clock is taken: no run is pending before it)
+                leap_s = self._clock_leap_s
+                if t_s > time_s + leap_s:  # far ahead: dropped until confirmed
+                    if not self._agreeing(self._leap, t_s):
+                        self.telemetry_rejected += 1
+                        return None
+                else:
+                    if self._leap:
+                        self._leap.clear()
+                    if t_s < time_s - leap_s:  # far behind: kept; re-based once confirmed
+                        if self._agreeing(self._behind, t_s):
+                            time_s = self._rebase(t_s)
+                    elif self._behind:
+                        self._behind.clear()
             if time_s is None or t_s > time_s:
                 self.time_s = time_s = t_s
         self.last[mtype] = msg
