@@ -7,6 +7,7 @@ vehicle time (time_boot_ms) it was measured at, so the head can insist on fresh 
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -31,6 +32,11 @@ class Sample(NamedTuple):
 
     time_s: float
     value: float
+
+
+# Sample((t, v)) without NamedTuple's Python-level __new__: the same tuple subclass instance,
+# one C call (40 samples a second)
+_sample = functools.partial(tuple.__new__, Sample)
 
 
 class BatteryMonitor:
@@ -129,7 +135,7 @@ class Rangefinder:
         if cm <= 0 or cm >= UINT16_MAX or cm > hw_max:
             cm = max_cm
         # min(cm, max_cm) without the call: max_cm only when it is the smaller
-        self.latest = Sample(msg.time_boot_ms / _MS_PER_S, max_cm if max_cm < cm else cm)
+        self.latest = _sample((msg.time_boot_ms / _MS_PER_S, max_cm if max_cm < cm else cm))
 
 
 class LightSource(ABC):
@@ -177,7 +183,7 @@ class NamedValueFloatLight(LightSource):
         if not math.isfinite(value) or not 0.0 <= value <= self._max_value:
             self.rejected += 1
             return
-        self._latest = Sample(msg.time_boot_ms / _MS_PER_S, value)
+        self._latest = _sample((msg.time_boot_ms / _MS_PER_S, value))
 
     def latest(self, vehicle_time_s: float) -> Sample | None:
         return self._latest

@@ -173,7 +173,10 @@ class Vehicle:
     def pump(self) -> Any:
         """Read at most one message and keep the invariants (keep-alive, control, clock)."""
         now = self._wall()
-        self._check_watchdog(now)
+        # _check_watchdog(now), inline: this runs for every message and every empty poll
+        last, self._last_pump_wall = self._last_pump_wall, now
+        if self.in_control and last is not None and now - last > self._stall_timeout_s > 0:
+            self._stalled(now - last)
         if now >= self._next_hb_wall:
             self._send_heartbeat()
             self._next_hb_wall = now + self._hb_period
@@ -182,11 +185,8 @@ class Vehicle:
             self._check_link_alive()
             return None
         self._last_rx_wall = self._wall()
-        mtype = msg.get_type()
-        route = self._routes.get(mtype)
-        if route is None:
-            route = self._route(mtype)
-        sane, handlers = route
+        mtype = msg._type  # what get_type() returns (the link hands out pymavlink messages)
+        sane, handlers = self._routes.get(mtype) or self._route(mtype)
         if sane is not None and not sane(msg):
             self.telemetry_rejected += 1
             return None
@@ -266,12 +266,15 @@ class Vehicle:
         return t_s
 
     def _check_watchdog(self, now: float) -> None:
-        limit = self._stall_timeout_s
         last, self._last_pump_wall = self._last_pump_wall, now
-        if self.in_control and last is not None and limit > 0 and now - last > limit:
-            self.stalls += 1
-            self.in_control = False  # nothing more is sent: the autopilot's failsafes act
-            raise WatchdogStall(f"control loop stalled {now - last:.1f} s (limit {limit} s)")
+        if self.in_control and last is not None and now - last > self._stall_timeout_s > 0:
+            self._stalled(now - last)
+
+    def _stalled(self, gap_s: float) -> None:
+        """The loop went `gap_s` without a pump while in control: stop sending."""
+        self.stalls += 1
+        self.in_control = False  # nothing more is sent: the autopilot's failsafes act
+        raise WatchdogStall(f"control loop stalled {gap_s:.1f} s (limit {self._stall_timeout_s} s)")
 
     def kick(self) -> None:
         """Tell the watchdog the loop is alive (between pumps of a long computation)."""

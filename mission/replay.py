@@ -20,8 +20,6 @@ head sweeps seen in it (`mission.replay_telemetry`).
 from __future__ import annotations
 
 import bisect
-import contextlib
-import gc
 import itertools
 import time
 from collections.abc import Callable, Iterator
@@ -37,6 +35,7 @@ from companion.controller import RunSummary, run_mission
 from companion.link import Identity
 from companion.record import POLICY_KIND_HUMAQ
 from mission import replay_telemetry
+from mission.gc_pause import gc_paused
 from mission.replay_inputs import ReplayError, RunInputs, resolve_inputs
 from mission.replay_link import ReplayLink
 from mission.replay_policy import RecordingPolicy, Step, build_policy
@@ -192,7 +191,7 @@ def replay_path(
     tap = _LogTap(reader, TelemetryBuilder(_head(inputs.config), companion, autopilot))
     result = ReplayResult(source=str(source), mode="telemetry")
     result.recorded_end_reason = inputs.run_json.get("end_reason")
-    with _gc_paused():
+    with gc_paused():
         if rerun and tap.has_messages():
             assert inputs.config is not None
             losses = inputs.run_json.get("link_losses") or []
@@ -254,20 +253,6 @@ def replay_path(
         result.what_if = what_if(result.steps, inputs, qtables, config)
         result.what_if_updates = len(result.steps)
     return result
-
-
-@contextlib.contextmanager
-def _gc_paused() -> Iterator[None]:
-    """No cyclic garbage collection during the pass: hundreds of thousands of short-lived
-    message objects (freed by reference counting) would otherwise trigger collections that
-    scan the long-lived telemetry over and over. The previous state is restored."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
 
 
 # The replayed Vehicle's wall clock: it never moves (float() is 0.0, and a C call: the Vehicle

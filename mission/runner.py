@@ -20,6 +20,7 @@ from companion.config import CompanionConfig, load_config, with_overrides
 from companion.controller import INTERRUPTED, run_mission
 from companion.humaq.types import Policy
 from companion.link import VirtualLink
+from mission.gc_pause import gc_paused
 from sitl.missions import Mission, load_mission
 from sitl.virtual import VirtualSitl
 
@@ -139,22 +140,24 @@ def run_once(
         m.limits.max_time_s, float(settings.get("max_sim_time_s", m.limits.max_time_s))
     )
     sim = VirtualSitl(m, seed=int(sim_seed), config=settings.get("sim") or None)
+    core = sim.sim  # read directly by the callbacks below, polled after every message
     link = VirtualLink(sim.connect())
     wall0 = time.perf_counter()
     try:
-        summary = run_mission(
-            link,
-            config,
-            policy,
-            run_dir,
-            stop_requested=lambda: sim.time_s >= time_limit,
-            connect_url=f"virtual:{m.name}?seed={sim_seed}",
-            record_extra={"mission": mission_ref(m)},
-            # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
-            # and watchdog timers then tick with the run, so a loaded machine cannot change
-            # what is sent (the tlog is the same bytes for the same seed) or end a run
-            wall_clock=functools.partial(getattr, sim.sim, "time_s"),  # no Python frame
-        )
+        with gc_paused():
+            summary = run_mission(
+                link,
+                config,
+                policy,
+                run_dir,
+                stop_requested=lambda: core.time_s >= time_limit,
+                connect_url=f"virtual:{m.name}?seed={sim_seed}",
+                record_extra={"mission": mission_ref(m)},
+                # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
+                # and watchdog timers then tick with the run, so a loaded machine cannot change
+                # what is sent (the tlog is the same bytes for the same seed) or end a run
+                wall_clock=functools.partial(getattr, core, "time_s"),  # no Python frame
+            )
     finally:
         link.close()
     wall = time.perf_counter() - wall0
