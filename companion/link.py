@@ -299,45 +299,57 @@ class Link(ABC):
         """
         mav = self.mav
         decode = _DECODER.decode_unsigned_v2
-        take = self._take
         tsys, tcomp = self.identity.target_sysid, self.identity.target_compid
+        # _take's steps, inline for the fast frames (the count added once, below)
+        counters = self.counters
+        by_type = counters.by_type
+        record = self.recorder.write_packet if self.recorder is not None else None
+        queue = self._pending.append
         n = len(buf)
-        i = slow_bytes = fast_count = 0
-        while i < n:
-            magic = buf[i]
-            if magic in _MAGICS:
-                if n - i < 3:
-                    break
-                flags = buf[i + 2]
-                if magic == _V2:
-                    end = i + buf[i + 1] + (25 if flags & _SIGNED else 12)
+        i = slow_bytes = fast_count = taken = 0
+        try:
+            while i < n:
+                magic = buf[i]
+                if magic in _MAGICS:
+                    if n - i < 3:
+                        break
+                    flags = buf[i + 2]
+                    if magic == _V2:
+                        end = i + buf[i + 1] + (25 if flags & _SIGNED else 12)
+                    else:
+                        flags = -1  # MAVLink1: pymavlink's path
+                        end = i + buf[i + 1] + 8
+                    if end > n:
+                        break
+                    frame = buf[i:end]
+                    if flags == 0:
+                        try:
+                            msg = decode(frame)  # None for an unknown id: pymavlink's, below
+                        except mavlink.MAVError:
+                            msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
+                        if msg is not None:
+                            fast_count += 1
+                            i = end
+                            if frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
+                                taken += 1
+                                mtype = msg._type  # what get_type() returns
+                                by_type[mtype] = by_type.get(mtype, 0) + 1
+                                if record is not None:
+                                    record(frame)
+                                queue(msg)
+                            else:
+                                self._foreign(msg)
+                            continue
                 else:
-                    flags = -1  # MAVLink1: pymavlink's path
-                    end = i + buf[i + 1] + 8
-                if end > n:
-                    break
-                frame = buf[i:end]
-                if flags == 0:
-                    try:
-                        msg = decode(frame)  # None for an unknown id: pymavlink's, below
-                    except mavlink.MAVError:
-                        msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
-                    if msg is not None:
-                        fast_count += 1
-                        if frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
-                            take(msg, frame)
-                        else:
-                            self._foreign(msg)
-                        i = end
-                        continue
-            else:
-                found = _MAGIC.search(buf, i + 1)
-                end = found.start() if found else n
-                frame = buf[i:end]
-            for msg in mav.parse_buffer(frame) or ():
-                self._accept(msg)
-            slow_bytes += end - i
-            i = end
+                    found = _MAGIC.search(buf, i + 1)
+                    end = found.start() if found else n
+                    frame = buf[i:end]
+                for msg in mav.parse_buffer(frame) or ():
+                    self._accept(msg)
+                slow_bytes += end - i
+                i = end
+        finally:
+            counters.received += taken
         if i < n:
             self._rx = buf[i:]
         # pymavlink's own counters, as if it had parsed the fast frames (the bytes before

@@ -76,9 +76,8 @@ class _Plan:
     """How one message type's unpacked payload becomes the object decode() returns."""
 
     __slots__ = (
-        "args", "arrays", "cls", "crc_extra", "direct", "fields", "names", "scalar_get",
-        "scalar_names", "size", "template", "templates", "text_key", "text_tips", "unpack",
-        "unpack_from",
+        "args", "cls", "crc_extra", "fields", "make", "names", "size", "template", "templates",
+        "text_key", "text_tips", "unpack", "unpack_from",
     )  # fmt: skip
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
@@ -99,24 +98,15 @@ class _Plan:
         self.text_key = operator.itemgetter(*self.text_tips) if text else None
         self.templates: dict[Any, dict[str, Any]] = {}  # by string value(s)
         self.template = _template(cls, self.names, self.args, text)
-        # no arrays, no strings: the unpacked tuple maps straight onto the field names
-        self.direct: tuple[str, ...] | None = None
-        if self.template is not None and not text and sum(lengths) == len(lengths):
-            wire = [""] * len(order)
-            for i, name in enumerate(self.names):
-                wire[order[i]] = name
-            self.direct = tuple(wire)
-        # otherwise: scalars by position, arrays as lists, strings from the template
-        skip = set(text)
-        scalars = [(self.names[i], tip) for i, (tip, n) in enumerate(picks)
-                   if n == 1 and i not in skip]  # fmt: skip
-        self.scalar_names = tuple(name for name, _ in scalars)
-        self.scalar_get = _getter([tip for _, tip in scalars])
-        self.arrays = tuple(
-            (self.names[i], tip, tip + n)
-            for i, (tip, n) in enumerate(picks)
-            if n > 1 and i not in skip
-        )
+        # the instance dict from the unpacked tuple, in one step (see _state_maker)
+        self.make: Callable[..., dict[str, Any]] | None = None
+        if self.template is not None:
+            skip = set(text)
+            scalars = {self.names[i]: tip for i, (tip, n) in enumerate(picks)
+                       if n == 1 and i not in skip}  # fmt: skip
+            arrays = {self.names[i]: range(tip, tip + n) for i, (tip, n) in enumerate(picks)
+                      if n > 1 and i not in skip}  # fmt: skip
+            self.make = _state_maker(cls.msgname, self.template, scalars, arrays)
 
     def template_for(self, t: tuple[Any, ...]) -> dict[str, Any]:
         """The instance dict for a message with these string values: what the constructor
@@ -141,16 +131,6 @@ class _Plan:
 def _terminated(args: list[Any]) -> list[Any]:
     """Constructor arguments with strings cut at their NULs, as decode() passes them."""
     return [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in args]
-
-
-def _getter(tips: list[int]) -> Callable[[tuple], tuple]:
-    """A function from the unpacked tuple to the values at `tips`, as a tuple."""
-    if not tips:
-        return lambda t: ()
-    if len(tips) == 1:
-        only = tips[0]
-        return lambda t: (t[only],)
-    return operator.itemgetter(*tips)
 
 
 def _template(
@@ -342,12 +322,24 @@ class FastDecoder:
     def decode_unsigned_v2(self, frame: bytes) -> mavlink.MAVLink_message | None:
         """`decode()` for a splitter that has cut `frame` as one whole unsigned MAVLink2 frame
         (its length from its own header): the message, or None for an id the dialect does not
-        know (pymavlink's parser is the one to report those); MAVError on a bad CRC."""
+        know (pymavlink's parser is the one to report those); MAVError on a bad CRC.
+
+        The link calls this for every message it receives: `_build`'s steps, inline."""
         _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
         msg_id = low | high << 16
         plan = self._plans.get(msg_id) or self._plan(msg_id)
         if plan is None:
             return None
+        make = plan.make
+        if make is None:  # a constructor that must run: _build's general path
+            return self._build(plan, frame, _HEADER_V2, _Header(*_header_args(frame)))
+        crc = frame[-2] | frame[-1] << 8
+        if _CRC16(frame[1:-2] + plan.crc_extra) != crc:
+            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
+        if mlen >= plan.size:
+            t = plan.unpack_from(frame, _HEADER_V2)  # extensions unknown to the dialect: cut
+        else:  # MAVLink2 drops trailing zero bytes
+            t = plan.unpack(frame[_HEADER_V2:-2].ljust(plan.size, b"\x00"))
         # _Header(msg_id, flags, compat, mlen, seq, src, comp), its __init__'s stores inline
         header = _new(_Header)
         header.mlen = mlen
@@ -357,7 +349,14 @@ class FastDecoder:
         header.msgId = msg_id
         header.incompat_flags = flags
         header.compat_flags = compat
-        return self._build(plan, frame, _HEADER_V2, header)
+        text_key = plan.text_key
+        if text_key is None:
+            template = plan.template
+        else:
+            template = plan.templates.get(text_key(t)) or plan.template_for(t)
+        msg = _new(plan.cls)
+        msg.__dict__ = make(t, template, header, bytearray(frame), crc)
+        return msg
 
     def _build(
         self, plan: _Plan, frame: bytes, header_len: int, header: mavlink.MAVLink_header
@@ -366,36 +365,68 @@ class FastDecoder:
         crc = frame[-2] | frame[-1] << 8
         if _CRC16(frame[1:-2] + plan.crc_extra) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {header.msgId}")
-        mlen = header.mlen
-        if mlen >= plan.size:
+        if header.mlen >= plan.size:
             t = plan.unpack_from(frame, header_len)  # extensions unknown to the dialect: cut
         else:  # MAVLink2 drops trailing zero bytes
             t = plan.unpack(frame[header_len:-2].ljust(plan.size, b"\x00"))
-        template = plan.template
-        if template is None:
-            msg = _construct(plan, t)
-            state = msg.__dict__
-        else:
-            # the instance pymavlink's constructor would build, without running it per message
-            msg = object.__new__(plan.cls)
-            if plan.direct is not None:
-                state = template.copy()
-                state.update(zip(plan.direct, t, strict=True))
-            else:
-                if plan.text_key is not None:
-                    template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
-                state = template.copy()
-                state.update(zip(plan.scalar_names, plan.scalar_get(t), strict=True))
-                for name, a, b in plan.arrays:
-                    state[name] = list(t[a:b])
-            msg.__dict__ = state
-        # what decode() sets after construction (_signed: False, as the constructor left it)
         buf = bytearray(frame)
-        state["_msgbuf"] = buf
-        state["_payload"] = buf[_PAYLOAD_FROM:-2]
-        state["_crc"] = crc
-        state["_header"] = header
+        if plan.make is None:
+            msg = _construct(plan, t)
+            # what decode() sets after construction (_signed: False, as _construct sets it)
+            msg._msgbuf = buf
+            msg._payload = buf[_PAYLOAD_FROM:-2]
+            msg._crc = crc
+            msg._header = header
+            return msg
+        # the instance pymavlink's constructor would build, without running it per message
+        template = plan.template
+        if plan.text_key is not None:
+            template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
+        msg = _new(plan.cls)
+        msg.__dict__ = plan.make(t, template, header, buf, crc)
         return msg
+
+
+def _header_args(frame: bytes) -> tuple[int, ...]:
+    """MAVLink_header's arguments (msgId, flags, compat, mlen, seq, src, comp), MAVLink2."""
+    _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
+    return (low | high << 16, flags, compat, mlen, seq, src, comp)
+
+
+# what decode() sets after construction (in its order), from a state maker's arguments
+_SET_BY_DECODE = {
+    "_msgbuf": "buf",
+    "_payload": f"buf[{_PAYLOAD_FROM}:-2]",
+    "_crc": "crc",
+    "_header": "header",
+}
+
+
+def _state_maker(
+    name: str, template: dict[str, Any], scalars: dict[str, int], arrays: dict[str, range]
+) -> Callable[..., dict[str, Any]]:
+    """A function (t, tm, header, buf, crc) -> the instance dict decode() leaves on a message
+    of this type: a copy of the template `tm` (the constructor's keys and values, in its
+    order), then each field stored from the unpacked tuple `t` at its place (an array field
+    as the list of its items, as decode() passes it), then what decode() sets afterwards
+    (`_payload` is msgbuf[6:-2], as decode() slices it). String fields and what the
+    constructor derives from them are the template's (a template per value: template_for).
+
+    The stores are generated per type (as pymavlink generates its own per-type code): one
+    store per field instead of an update from a zip, each a constant key.
+    """
+    lines = ["    state = tm.copy()"]
+    for key in template:
+        if key in scalars:
+            lines.append(f"    state[{key!r}] = t[{scalars[key]}]")
+        elif key in arrays:
+            items = ", ".join(f"t[{i}]" for i in arrays[key])
+            lines.append(f"    state[{key!r}] = [{items}]")
+    lines += [f"    state[{key!r}] = {value}" for key, value in _SET_BY_DECODE.items()]
+    source = "def make(t, tm, header, buf, crc):\n" + "\n".join(lines) + "\n    return state\n"
+    namespace: dict[str, Any] = {}
+    exec(compile(source, f"<state maker of {name}>", "exec"), namespace)
+    return namespace["make"]
 
 
 def _construct(plan: _Plan, t: tuple[Any, ...]) -> mavlink.MAVLink_message:

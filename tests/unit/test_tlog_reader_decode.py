@@ -31,6 +31,9 @@ def _same(a: mavlink.MAVLink_message, b: mavlink.MAVLink_message) -> None:
     state_a = sorted((k, repr(v)) for k, v in vars(a).items() if k != "_header")
     state_b = sorted((k, repr(v)) for k, v in vars(b).items() if k != "_header")
     assert state_a == state_b  # every attribute pymavlink's constructor sets, same values
+    assert list(vars(a)) == list(vars(b))  # in the same order
+    assert [type(v) for v in vars(a).values()] == [type(v) for v in vars(b).values()]
+    assert type(a._msgbuf) is bytearray and type(a._payload) is bytearray
     assert a.get_seq() == b.get_seq() and a.get_srcComponent() == b.get_srcComponent()
 
 
