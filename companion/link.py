@@ -36,9 +36,12 @@ _SIGNING_EPOCH_S = 1420070400
 _SIGNING_TICKS_PER_S = 100_000
 _READ_CHUNK = 65536
 _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
-_MAGICS = (_V2, _V1)  # a frame starts here (a constant: not a tuple built per byte)
 _MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+# a frame's bytes around its payload: header (magic included) and CRC, and the signature
+_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2
+_V2_SIGNED_OVERHEAD = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
 _ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
 _SRC_AT, _COMP_AT = 5, 6  # a MAVLink2 frame's sysid and compid bytes
@@ -135,7 +138,8 @@ class _EncoderFile:
         self._link = link
 
     def write(self, data: bytes) -> None:
-        self._link._write(bytes(data))
+        # (pymavlink writes a bytearray, the fast encoder bytes: those need no copy)
+        self._link._write(data if type(data) is bytes else bytes(data))
 
 
 class Link(ABC):
@@ -168,11 +172,13 @@ class Link(ABC):
         """Encode `msg` with the companion identity (signed if configured) and send it."""
         if self._closed:
             raise LinkLost("send on a closed link")
-        if not _ENCODER.send(self.mav, msg):  # unsigned MAVLink2: the same, faster
+        frame = _ENCODER.send_frame(self.mav, msg)  # unsigned MAVLink2: the same, faster
+        if frame is None:
             self.mav.send(msg)
         self.counters.sent += 1
         if self.recorder is not None:
-            self.recorder.write_packet(bytes(msg.get_msgbuf()))
+            # (the encoder's frame is the bytes of the message's _msgbuf)
+            self.recorder.write_packet(frame if frame is not None else bytes(msg.get_msgbuf()))
 
     def recv(self, timeout_s: float) -> MAVLinkMessage | None:
         """The next accepted message, waiting up to `timeout_s`; None if none arrived.
@@ -237,20 +243,6 @@ class Link(ABC):
 
     # -- parsing, filtering, signing --------------------------------------------------------
 
-    def _feed(self, data: bytes) -> None:
-        """Parse one read: accepted messages queue up for `recv` and go to the tlog."""
-        self.counters.bytes_received += len(data)
-        buf = self._rx + data if self._rx else data
-        self._rx = b""
-        mav = self.mav
-        # (len(buf) - buf_index: pymavlink's buf_len(), without a call per read)
-        if mav.signing.secret_key is not None or len(mav.buf) - mav.buf_index:
-            # signing configured: pymavlink checks (or asks about) every frame's signature
-            for msg in mav.parse_buffer(buf) or ():
-                self._accept(msg)
-            return
-        self._split(buf)
-
     def _accept(self, msg: Any) -> None:
         """Sort one message of pymavlink's parser: bad, unknown, foreign, or ours."""
         if msg.get_type() == "BAD_DATA":
@@ -284,62 +276,93 @@ class Link(ABC):
             self.recorder.write_packet(frame)
         self._pending.append(msg)
 
-    def _split(self, buf: bytes) -> None:
-        """Sort the messages in `buf` as they come, exactly as `_accept` would sort what
-        pymavlink's parse_buffer returns for it, faster.
+    def _feed(self, data: bytes) -> None:
+        """Parse one read: accepted messages queue up for `recv` and go to the tlog. The
+        messages are sorted as they come, exactly as `_accept` would sort what pymavlink's
+        parse_buffer returns for the read, faster.
 
-        Frames are split by magic and length. Unsigned MAVLink2 frames of ids the dialect
-        knows are decoded whole by companion.mavframe (CRC checked) and sorted by their
-        header bytes.
+        With signing configured (pymavlink checks, or asks about, every frame's signature) or
+        bytes left in pymavlink's buffer, pymavlink's parser takes the read. Otherwise frames
+        are split by magic and length. Unsigned MAVLink2 frames of ids the dialect knows are
+        decoded whole by companion.mavframe (CRC checked) and sorted by their header bytes;
+        ours are taken as `_take` takes them (inline: this runs for every message).
         Anything else (MAVLink1, signed, unknown id, bad CRC or flags, a run of junk bytes)
         goes to pymavlink's parser alone, exactly the bytes it would consume for it, so its
         BAD_DATA, MAVLink_unknown and signature bookkeeping stay its own and its buffer is
         empty between calls. An incomplete frame at the end waits in `_rx` for the next read,
         as in pymavlink's buffer.
         """
-        mav = self.mav
-        decode = _DECODER.decode_unsigned_v2
-        tsys, tcomp = self.identity.target_sysid, self.identity.target_compid
-        # _take's steps, inline for the fast frames (the count added once, below)
         counters = self.counters
+        counters.bytes_received += len(data)
+        buf = data
+        if self._rx:
+            buf = self._rx + data
+            self._rx = b""
+        mav = self.mav
+        # (len(buf) - buf_index: pymavlink's buf_len(), without a call per read)
+        if mav.signing.secret_key is not None or len(mav.buf) - mav.buf_index:
+            for msg in mav.parse_buffer(buf) or ():
+                self._accept(msg)
+            return
+        decode = _DECODER.decode_unsigned_v2
+        identity = self.identity
+        tsys, tcomp = identity.target_sysid, identity.target_compid
         by_type = counters.by_type
-        record = self.recorder.write_packet if self.recorder is not None else None
+        recorder = self.recorder
+        record = recorder.write_packet if recorder is not None else None
         queue = self._pending.append
         n = len(buf)
-        i = slow_bytes = fast_count = taken = 0
+        # taken: fast frames of ours (counted in `received` once, in the finally below);
+        # foreign_fast: other fast frames; slow_bytes: what pymavlink parsed itself
+        i = slow_bytes = taken = foreign_fast = 0
         try:
             while i < n:
                 magic = buf[i]
-                if magic in _MAGICS:
+                if magic == _V2:
                     if n - i < 3:
                         break
                     flags = buf[i + 2]
-                    if magic == _V2:
-                        end = i + buf[i + 1] + (25 if flags & _SIGNED else 12)
-                    else:
-                        flags = -1  # MAVLink1: pymavlink's path
-                        end = i + buf[i + 1] + 8
-                    if end > n:
-                        break
-                    frame = buf[i:end]
-                    if flags == 0:
+                    if not flags:  # unsigned, no other flags: decoded here (the usual case)
+                        end = i + buf[i + 1] + _V2_OVERHEAD
+                        if end > n:
+                            break
+                        frame = buf[i:end]
                         try:
                             msg = decode(frame)  # None for an unknown id: pymavlink's, below
                         except mavlink.MAVError:
                             msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
                         if msg is not None:
-                            fast_count += 1
                             i = end
                             if frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
                                 taken += 1
                                 mtype = msg._type  # what get_type() returns
-                                by_type[mtype] = by_type.get(mtype, 0) + 1
+                                try:
+                                    by_type[mtype] += 1
+                                except KeyError:
+                                    by_type[mtype] = 1
                                 if record is not None:
                                     record(frame)
                                 queue(msg)
                             else:
+                                foreign_fast += 1
                                 self._foreign(msg)
                             continue
+                    else:
+                        end = (
+                            i
+                            + buf[i + 1]
+                            + (_V2_SIGNED_OVERHEAD if flags & _SIGNED else _V2_OVERHEAD)
+                        )
+                        if end > n:
+                            break
+                        frame = buf[i:end]
+                elif magic == _V1:  # pymavlink's path
+                    if n - i < 3:
+                        break
+                    end = i + buf[i + 1] + _V1_OVERHEAD
+                    if end > n:
+                        break
+                    frame = buf[i:end]
                 else:
                     found = _MAGIC.search(buf, i + 1)
                     end = found.start() if found else n
@@ -355,7 +378,7 @@ class Link(ABC):
         # pymavlink's own counters, as if it had parsed the fast frames (the bytes before
         # `i` that it did not parse) too
         mav.total_bytes_received += i - slow_bytes
-        mav.total_packets_received += fast_count
+        mav.total_packets_received += taken + foreign_fast
 
     def _count_bad(self, msg: Any) -> None:
         if getattr(msg, "reason", "") == "Invalid signature":

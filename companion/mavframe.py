@@ -11,9 +11,10 @@ those are worked out once per type from pymavlink's own metadata (`unpacker`, `o
 `lengths`, `crc_extra`, `fieldnames`). Each message starts as a copy of a template: the
 instance dict pymavlink's constructor builds, taken from one real instance per type (per
 distinct value of its string fields, whose raw and decoded copies the constructor makes),
-and gets its numbers and arrays from the unpacked payload, so the result is the object
-`decode()` returns: same class, fields, header, `_msgbuf`, `_payload`, `_crc`
-(tests/unit/test_tlog_reader_decode.py checks every message type). A constructor that does
+and gets its numbers and arrays from the unpacked payload (one store per field, by a small
+function generated per type from the template: `_state_maker`), so the result is the object
+`decode()` returns: same class, fields in the same order, header, `_msgbuf`, `_payload`,
+`_crc` (tests/unit/test_tlog_reader_decode.py checks every message type). A constructor that does
 more than that (none, as pymavlink generates them now) runs for every message instead.
 Nothing about MAVLink messages is defined here.
 
@@ -52,6 +53,9 @@ _new = object.__new__
 _CRC = struct.Struct("<H")  # the CRC after the payload, as pymavlink's _pack() packs it
 _SEQ_MOD = 256  # sequence numbers wrap as pymavlink's send() wraps them
 _V2_WIRE = "2.0"  # the dialect module's WIRE_PROTOCOL_VERSION when _pack() writes MAVLink2
+# `_NO_BYTES + frame` is bytearray(frame), a new bytearray holding a copy of the frame, without
+# the constructor's argument parsing (half the instructions); never changed itself
+_NO_BYTES = bytearray()
 
 
 def _plain_attributes() -> frozenset[str]:
@@ -251,15 +255,20 @@ class FastEncoder:
         Anything that makes pymavlink's pack() raise (a missing field, a value out of range)
         is found before any state changes: False, so pymavlink raises its own error.
         """
+        return self.send_frame(mav, msg) is not None
+
+    def send_frame(self, mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes | None:
+        """`send`, returning the frame written (what the message's `_msgbuf` now holds), or
+        None when pymavlink's path must send it (nothing done)."""
         if (
             mav.signing.sign_outgoing
             or mav.send_callback is not None
             or mavlink.WIRE_PROTOCOL_VERSION != _V2_WIRE
         ):
-            return False
+            return None
         enc = self._encodings.get(type(msg)) or self._encoding(type(msg))
         if enc is None:
-            return False
+            return None
         try:
             payload = enc.payload(msg)
             msg_id, seq = msg._header.msgId, mav.seq
@@ -268,21 +277,30 @@ class FastEncoder:
             mlen, src, comp = len(body), mav.srcSystem, mav.srcComponent
             head = _V2_HEADER.pack(_V2, mlen, 0, 0, seq, src, comp, msg_id & 0xFFFF, msg_id >> 16)
         except Exception:
-            return False
+            return None
         unsigned = head + body
         crc = _CRC16(unsigned[1:] + enc.crc_extra)
         frame = unsigned + _CRC.pack(crc)
-        # what _pack() leaves on the message, in its order
+        # what _pack() leaves on the message, in its order; the header as
+        # _Header(msg_id, 0, 0, mlen, seq, src, comp) builds it, its __init__'s stores inline
         msg._payload = body
-        msg._header = _Header(msg_id, 0, 0, mlen, seq, src, comp)
-        msg._msgbuf = bytearray(frame)
+        header = _new(_Header)
+        header.mlen = mlen
+        header.seq = seq
+        header.srcSystem = src
+        header.srcComponent = comp
+        header.msgId = msg_id
+        header.incompat_flags = 0
+        header.compat_flags = 0
+        msg._header = header
+        msg._msgbuf = _NO_BYTES + frame
         msg._crc = crc
         # what send() does with the frame
         mav.file.write(frame)
         mav.seq = (seq + 1) % _SEQ_MOD
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(frame)
-        return True
+        return frame
 
 
 class FastDecoder:
@@ -355,7 +373,7 @@ class FastDecoder:
         else:
             template = plan.templates.get(text_key(t)) or plan.template_for(t)
         msg = _new(plan.cls)
-        msg.__dict__ = make(t, template, header, bytearray(frame), crc)
+        msg.__dict__ = make(t, template, header, _NO_BYTES + frame, crc)
         return msg
 
     def _build(

@@ -44,7 +44,8 @@ def _state(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> tuple:
     fields = sorted((k, repr(v)) for k, v in vars(msg).items() if k != "_header")
     return (
         mav.file.written, mav.seq, mav.total_packets_sent, mav.total_bytes_sent,
-        fields, vars(msg._header), type(msg._msgbuf), type(msg._payload),
+        fields, list(vars(msg)), list(vars(msg._header).items()), type(msg._header),
+        type(msg._msgbuf), type(msg._payload),
     )  # fmt: skip
 
 
@@ -88,6 +89,18 @@ def test_consecutive_sends_advance_the_sequence_as_pymavlink():
         assert fast.send(fast_mav, fast_mav.param_request_read_encode(1, 1, b"LIGHT_GAIN", -1))
     assert fast_mav.file.written == slow_mav.file.written
     assert fast_mav.seq == slow_mav.seq == 14
+
+
+def test_send_frame_returns_the_frame_written():
+    fast = FastEncoder()
+    mav = _mav(7)
+    msg = mav.set_attitude_target_encode(1, 1, 1, 0, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+    frame = fast.send_frame(mav, msg)
+    assert type(frame) is bytes
+    assert mav.file.written == [frame] and frame == bytes(msg.get_msgbuf())
+    signed = _mav()
+    signed.signing.sign_outgoing = True
+    assert fast.send_frame(signed, signed.heartbeat_encode(18, 8, 0, 0, 4)) is None
 
 
 def _untouched(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> None:

@@ -9,6 +9,7 @@ import random
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion import mavframe
 from companion.mavframe import FastDecoder
 
 
@@ -63,6 +64,7 @@ def test_every_message_type_decodes_like_pymavlink(trim):
                 assert type(got._header) is type(want._header)
             checked += 1
     assert checked > 200
+    assert mavframe._NO_BYTES == bytearray()  # the empty bytearray copies are made from
 
 
 def test_unknown_ids_are_left_to_pymavlink_by_the_splitters_entry():
