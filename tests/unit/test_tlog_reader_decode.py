@@ -64,7 +64,7 @@ def test_every_message_type_decodes_like_pymavlink(trim):
                 assert type(got._header) is type(want._header)
             checked += 1
     assert checked > 200
-    assert mavframe._NO_BYTES == bytearray()  # the empty bytearray copies are made from
+    assert not mavframe._NO_BYTES  # the empty bytearray copies are made from, still empty
 
 
 def test_unknown_ids_are_left_to_pymavlink_by_the_splitters_entry():
