@@ -27,7 +27,7 @@ from typing import Any, Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.mavframe import FastDecoder, FastEncoder
+from companion.mavframe import V2_HEADER, FastDecoder, FastEncoder
 
 MAVLinkMessage = mavlink.MAVLink_message
 
@@ -44,7 +44,7 @@ _V2_SIGNED_OVERHEAD = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
 _ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
-_SRC_AT, _COMP_AT = 5, 6  # a MAVLink2 frame's sysid and compid bytes
+_HEADER_V2 = mavlink.HEADER_LEN_V2
 
 
 class LinkError(Exception):
@@ -304,7 +304,8 @@ class Link(ABC):
             for msg in mav.parse_buffer(buf) or ():
                 self._accept(msg)
             return
-        decode = _DECODER.decode_unsigned_v2
+        decode = _DECODER.decode_v2_fields
+        header_at = V2_HEADER.unpack_from
         identity = self.identity
         tsys, tcomp = identity.target_sysid, identity.target_compid
         by_type = counters.by_type
@@ -319,21 +320,21 @@ class Link(ABC):
             while i < n:
                 magic = buf[i]
                 if magic == _V2:
-                    if n - i < 3:
-                        break
-                    flags = buf[i + 2]
+                    if n - i < _HEADER_V2:
+                        break  # (not even the header: an incomplete frame)
+                    _magic, mlen, flags, compat, seq, src, comp, low, high = header_at(buf, i)
                     if not flags:  # unsigned, no other flags: decoded here (the usual case)
-                        end = i + buf[i + 1] + _V2_OVERHEAD
+                        end = i + mlen + _V2_OVERHEAD
                         if end > n:
                             break
                         frame = buf[i:end]
-                        try:
-                            msg = decode(frame)  # None for an unknown id: pymavlink's, below
+                        try:  # None for an unknown id: pymavlink's, below
+                            msg = decode(frame, mlen, 0, compat, seq, src, comp, low | high << 16)
                         except mavlink.MAVError:
                             msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
                         if msg is not None:
                             i = end
-                            if frame[_SRC_AT] == tsys and frame[_COMP_AT] == tcomp:
+                            if src == tsys and comp == tcomp:
                                 taken += 1
                                 mtype = msg._type  # what get_type() returns
                                 try:
@@ -348,11 +349,7 @@ class Link(ABC):
                                 self._foreign(msg)
                             continue
                     else:
-                        end = (
-                            i
-                            + buf[i + 1]
-                            + (_V2_SIGNED_OVERHEAD if flags & _SIGNED else _V2_OVERHEAD)
-                        )
+                        end = i + mlen + (_V2_SIGNED_OVERHEAD if flags & _SIGNED else _V2_OVERHEAD)
                         if end > n:
                             break
                         frame = buf[i:end]

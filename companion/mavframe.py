@@ -8,13 +8,14 @@ companion; companion never imports mission).
 `decode()` re-derives, on every call, facts that never change for a message type: whether it
 has array fields, where each field sits in the unpacked tuple, which fields are strings. Here
 those are worked out once per type from pymavlink's own metadata (`unpacker`, `orders`,
-`lengths`, `crc_extra`, `fieldnames`). Each message starts as a copy of a template: the
+`lengths`, `crc_extra`, `fieldnames`). Each message is made from a template: the
 instance dict pymavlink's constructor builds, taken from one real instance per type (per
-distinct value of its string fields, whose raw and decoded copies the constructor makes),
-and gets its numbers and arrays from the unpacked payload (one store per field, by a small
-function generated per type from the template: `_state_maker`), so the result is the object
-`decode()` returns: same class, fields in the same order, header, `_msgbuf`, `_payload`,
-`_crc` (tests/unit/test_tlog_reader_decode.py checks every message type). A constructor that does
+distinct value of its string fields, whose raw and decoded copies the constructor makes):
+a small function generated per type from it (`_state_maker`) stores on a new instance,
+attribute by attribute in the constructor's order, the template's values and the numbers
+and arrays of the unpacked payload, so the result is the object `decode()` returns: same
+class, attributes in the same order, header, `_msgbuf`, `_payload`, `_crc`
+(tests/unit/test_tlog_reader_decode.py checks every message type). A constructor that does
 more than that (none, as pymavlink generates them now) runs for every message instead.
 Nothing about MAVLink messages is defined here.
 
@@ -42,6 +43,7 @@ _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 # header layouts, as pymavlink's own mav10_unpacker / mav20_unpacker (ints, not a magic char)
 _V1_HEADER = struct.Struct("<BBBBBB")
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
+V2_HEADER = _V2_HEADER  # for a splitter that hands decode_v2_fields the fields
 _HEADER_V1, _HEADER_V2 = mavlink.HEADER_LEN_V1, mavlink.HEADER_LEN_V2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 # pymavlink's own handle on fastcrc's CRC-16/MCRF4XX (None without fastcrc: x25crc then)
@@ -102,15 +104,15 @@ class _Plan:
         self.text_key = operator.itemgetter(*self.text_tips) if text else None
         self.templates: dict[Any, dict[str, Any]] = {}  # by string value(s)
         self.template = _template(cls, self.names, self.args, text)
-        # the instance dict from the unpacked tuple, in one step (see _state_maker)
-        self.make: Callable[..., dict[str, Any]] | None = None
+        # the instance's attributes from the unpacked tuple (see _state_maker)
+        self.make: Callable[..., None] | None = None
         if self.template is not None:
             skip = set(text)
             scalars = {self.names[i]: tip for i, (tip, n) in enumerate(picks)
                        if n == 1 and i not in skip}  # fmt: skip
             arrays = {self.names[i]: range(tip, tip + n) for i, (tip, n) in enumerate(picks)
                       if n > 1 and i not in skip}  # fmt: skip
-            self.make = _state_maker(cls.msgname, self.template, scalars, arrays)
+            self.make = _state_maker(cls.msgname, self.template, scalars, arrays, bool(text))
 
     def template_for(self, t: tuple[Any, ...]) -> dict[str, Any]:
         """The instance dict for a message with these string values: what the constructor
@@ -201,37 +203,30 @@ class _Encoding:
     passes them to its Struct: numbers as they are, arrays element by element (`a[0]`,
     `a[1]`...), strings (char[]) as the raw bytes kept in `_NAME_raw`."""
 
-    __slots__ = ("crc_extra", "pack", "spreads", "values")
+    __slots__ = ("crc_extra", "payload")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
-        self.pack = cls.unpacker.pack
         self.crc_extra = bytes((cls.crc_extra,))
         sample = cls.unpacker.unpack(bytes(cls.unpacker.size))  # zeros: bytes are char[]
         wire = [""] * len(cls.orders)  # field names in wire order
         for i, name in enumerate(cls.fieldnames):
             wire[cls.orders[i]] = name
-        attrs, spreads, tip = [], [], 0
+        args, tip = [], 0
         for name, n in zip(wire, cls.lengths, strict=True):
             text = isinstance(sample[tip], bytes)
-            attrs.append(f"_{name}_raw" if text else name)
-            spreads.append(operator.itemgetter(*range(n)) if n > 1 and not text else None)
-            tip += 1 if text else n
-        get = operator.attrgetter(*attrs)
-        self.values = get if len(attrs) > 1 else lambda m: (get(m),)
-        self.spreads = tuple(spreads) if any(spreads) else None
-
-    def payload(self, msg: mavlink.MAVLink_message) -> bytes:
-        """The untruncated payload pymavlink's pack() would build from `msg` now."""
-        values = self.values(msg)
-        if self.spreads is None:
-            return self.pack(*values)
-        args: list[Any] = []
-        for v, spread in zip(values, self.spreads, strict=True):
-            if spread is None:
-                args.append(v)
+            if text:
+                args.append(f"m._{name}_raw")
+            elif n > 1:
+                args += [f"m.{name}[{k}]" for k in range(n)]
             else:
-                args.extend(spread(v))
-        return self.pack(*args)
+                args.append(f"m.{name}")
+            tip += 1 if text else n
+        # the untruncated payload pymavlink's pack() would build from a message now: its
+        # Struct's pack of the same expressions, generated as pymavlink generates pack()
+        source = f"def payload(m):\n    return pack({', '.join(args)})\n"
+        namespace = {"pack": cls.unpacker.pack}
+        exec(compile(source, f"<payload of {cls.msgname}>", "exec"), namespace)
+        self.payload: Callable[[mavlink.MAVLink_message], bytes] = namespace["payload"]
 
 
 class FastEncoder:
@@ -342,10 +337,29 @@ class FastDecoder:
         (its length from its own header): the message, or None for an id the dialect does not
         know (pymavlink's parser is the one to report those); MAVError on a bad CRC.
 
-        The link calls this for every message it receives: `_build`'s steps, inline."""
+        The link's splitter, which has unpacked the header already, calls
+        `decode_v2_fields` directly."""
         _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
-        msg_id = low | high << 16
-        plan = self._plans.get(msg_id) or self._plan(msg_id)
+        return self.decode_v2_fields(frame, mlen, flags, compat, seq, src, comp, low | high << 16)
+
+    def decode_v2_fields(
+        self,
+        frame: bytes,
+        mlen: int,
+        flags: int,
+        compat: int,
+        seq: int,
+        src: int,
+        comp: int,
+        msg_id: int,
+    ) -> mavlink.MAVLink_message | None:
+        """`decode_unsigned_v2` given the frame's header fields (as V2_HEADER unpacks them,
+        the message id joined): `_build`'s steps, inline (this runs for every message the
+        link receives)."""
+        try:
+            plan = self._plans[msg_id]
+        except KeyError:
+            plan = self._plan(msg_id)
         if plan is None:
             return None
         make = plan.make
@@ -373,7 +387,7 @@ class FastDecoder:
         else:
             template = plan.templates.get(text_key(t)) or plan.template_for(t)
         msg = _new(plan.cls)
-        msg.__dict__ = make(t, template, header, _NO_BYTES + frame, crc)
+        make(msg, t, template, header, _NO_BYTES + frame, crc)
         return msg
 
     def _build(
@@ -401,7 +415,7 @@ class FastDecoder:
         if plan.text_key is not None:
             template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
         msg = _new(plan.cls)
-        msg.__dict__ = plan.make(t, template, header, buf, crc)
+        plan.make(msg, t, template, header, buf, crc)
         return msg
 
 
@@ -411,7 +425,7 @@ def _header_args(frame: bytes) -> tuple[int, ...]:
     return (low | high << 16, flags, compat, mlen, seq, src, comp)
 
 
-# what decode() sets after construction (in its order), from a state maker's arguments
+# what decode() sets after construction, from a state maker's arguments
 _SET_BY_DECODE = {
     "_msgbuf": "buf",
     "_payload": f"buf[{_PAYLOAD_FROM}:-2]",
@@ -421,28 +435,38 @@ _SET_BY_DECODE = {
 
 
 def _state_maker(
-    name: str, template: dict[str, Any], scalars: dict[str, int], arrays: dict[str, range]
-) -> Callable[..., dict[str, Any]]:
-    """A function (t, tm, header, buf, crc) -> the instance dict decode() leaves on a message
-    of this type: a copy of the template `tm` (the constructor's keys and values, in its
-    order), then each field stored from the unpacked tuple `t` at its place (an array field
-    as the list of its items, as decode() passes it), then what decode() sets afterwards
-    (`_payload` is msgbuf[6:-2], as decode() slices it). String fields and what the
-    constructor derives from them are the template's (a template per value: template_for).
-
-    The stores are generated per type (as pymavlink generates its own per-type code): one
-    store per field instead of an update from a zip, each a constant key.
+    name: str,
+    template: dict[str, Any],
+    scalars: dict[str, int],
+    arrays: dict[str, range],
+    per_value: bool,
+) -> Callable[..., None]:
+    """A function (msg, t, tm, header, buf, crc) that sets on a new, empty `msg` what
+    pymavlink's constructor and then decode() leave on it, attribute by attribute in the
+    constructor's order (so the instance keeps its attributes as the constructor's would,
+    in its class's shared layout): each field from the unpacked tuple `t` at its place (an
+    array field as the list of its items, as decode() passes it), what decode() sets from
+    the arguments (`_payload` is msgbuf[6:-2], as decode() slices it), and the rest from the
+    template: read from `tm` per message when the type has string fields (`per_value`: a
+    template per value, what the constructor derives from them), else the template's own
+    objects, bound once. Generated per type, as pymavlink generates its own per-type code.
     """
-    lines = ["    state = tm.copy()"]
-    for key in template:
-        if key in scalars:
-            lines.append(f"    state[{key!r}] = t[{scalars[key]}]")
+    lines, constants = [], {}
+    for k, key in enumerate(template):
+        if key in _SET_BY_DECODE:
+            value = _SET_BY_DECODE[key]
+        elif key in scalars:
+            value = f"t[{scalars[key]}]"
         elif key in arrays:
-            items = ", ".join(f"t[{i}]" for i in arrays[key])
-            lines.append(f"    state[{key!r}] = [{items}]")
-    lines += [f"    state[{key!r}] = {value}" for key, value in _SET_BY_DECODE.items()]
-    source = "def make(t, tm, header, buf, crc):\n" + "\n".join(lines) + "\n    return state\n"
-    namespace: dict[str, Any] = {}
+            value = "[" + ", ".join(f"t[{i}]" for i in arrays[key]) + "]"
+        elif per_value:
+            value = f"tm[{key!r}]"
+        else:
+            value = f"_c{k}"
+            constants[value] = template[key]
+        lines.append(f"    msg.{key} = {value}")
+    source = "def make(msg, t, tm, header, buf, crc):\n" + "\n".join(lines) + "\n"
+    namespace: dict[str, Any] = dict(constants)
     exec(compile(source, f"<state maker of {name}>", "exec"), namespace)
     return namespace["make"]
 

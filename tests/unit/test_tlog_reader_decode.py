@@ -82,3 +82,25 @@ def test_bad_crc_and_length_raise_like_pymavlink():
     frame[1] += 1
     with pytest.raises(mavlink.MAVError, match="length"):
         FastDecoder().decode(bytes(frame))
+
+
+def test_messages_share_only_what_pymavlinks_share():
+    """Two decodes of one frame: new lists for array fields, new buffers, the class's own
+    objects (_fieldnames) as the constructor stores them."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytes(
+        mav.distance_sensor_encode(5, 3, 255, 87, 1, 0, 0, 0, 0.0, 0.0, [1.0, 0.5, 0.0, 0.0]).pack(
+            mav
+        )
+    )
+    fast = FastDecoder()
+    a, b = fast.decode_unsigned_v2(frame), fast.decode_unsigned_v2(frame)
+    want = mavlink.MAVLink(None).decode(bytearray(frame))
+    _same(a, want)
+    assert a.quaternion == b.quaternion and a.quaternion is not b.quaternion
+    assert a._msgbuf is not b._msgbuf and a._payload is not b._payload
+    assert a._header is not b._header
+    assert a._fieldnames is want._fieldnames
+    a.quaternion[0] = 2.0
+    a.distance = 1
+    _same(b, want)
