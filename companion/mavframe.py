@@ -83,7 +83,7 @@ class _Plan:
 
     __slots__ = (
         "args", "cls", "crc_extra", "fields", "make", "names", "size", "template", "templates",
-        "text_key", "text_tips", "unpack", "unpack_from",
+        "text_key", "text_tips", "unpack", "unpack_from", "zeros",
     )  # fmt: skip
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
@@ -91,6 +91,7 @@ class _Plan:
         self.unpack = cls.unpacker.unpack
         self.unpack_from = cls.unpacker.unpack_from
         self.size = cls.unpacker.size
+        self.zeros = bytes(self.size)  # enough to pad any trimmed payload to the full size
         self.crc_extra = bytes((cls.crc_extra,))
         self.names = tuple(cls.fieldnames)
         sample = self.unpack(bytes(self.size))  # zeros: tells bytes (char[]) from numbers
@@ -364,14 +365,17 @@ class FastDecoder:
             return None
         make = plan.make
         if make is None:  # a constructor that must run: _build's general path
-            return self._build(plan, frame, _HEADER_V2, _Header(*_header_args(frame)))
+            header = _Header(msg_id, flags, compat, mlen, seq, src, comp)
+            return self._build(plan, frame, _HEADER_V2, header)
         crc = frame[-2] | frame[-1] << 8
-        if _CRC16(frame[1:-2] + plan.crc_extra) != crc:
+        # what the CRC covers (with crc_extra): the header after the magic, the payload
+        covered = frame[1:-2]
+        if _CRC16(covered + plan.crc_extra) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
         if mlen >= plan.size:
             t = plan.unpack_from(frame, _HEADER_V2)  # extensions unknown to the dialect: cut
-        else:  # MAVLink2 drops trailing zero bytes
-            t = plan.unpack(frame[_HEADER_V2:-2].ljust(plan.size, b"\x00"))
+        else:  # MAVLink2 drops trailing zero bytes: the payload padded with zeros, as ljust would
+            t = plan.unpack_from(covered + plan.zeros, _HEADER_V2 - 1)
         # _Header(msg_id, flags, compat, mlen, seq, src, comp), its __init__'s stores inline
         header = _new(_Header)
         header.mlen = mlen
@@ -417,12 +421,6 @@ class FastDecoder:
         msg = _new(plan.cls)
         plan.make(msg, t, template, header, buf, crc)
         return msg
-
-
-def _header_args(frame: bytes) -> tuple[int, ...]:
-    """MAVLink_header's arguments (msgId, flags, compat, mlen, seq, src, comp), MAVLink2."""
-    _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
-    return (low | high << 16, flags, compat, mlen, seq, src, comp)
 
 
 # what decode() sets after construction, from a state maker's arguments

@@ -104,3 +104,20 @@ def test_messages_share_only_what_pymavlinks_share():
     a.quaternion[0] = 2.0
     a.distance = 1
     _same(b, want)
+
+
+def test_the_constructor_path_decodes_like_pymavlink():
+    """Types whose constructor must run (no template; none in the dialect today) take
+    _build's general path: still pymavlink's objects."""
+    rng = random.Random(9)
+    reference = mavlink.MAVLink(None)
+    fast = FastDecoder()
+    for msg_id, cls in sorted(mavlink.mavlink_map.items()):
+        fast._plan(msg_id).make = None
+        payload = bytes(rng.randrange(256) for _ in range(cls.unpacker.size))
+        frame = _frame(msg_id, payload, v2=True)
+        try:
+            want = reference.decode(bytearray(frame))
+        except mavlink.MAVError:
+            continue
+        _same(fast.decode_unsigned_v2(frame), want)
