@@ -8,11 +8,13 @@ companion; companion never imports mission).
 `decode()` re-derives, on every call, facts that never change for a message type: whether it
 has array fields, where each field sits in the unpacked tuple, which fields are strings. Here
 those are worked out once per type from pymavlink's own metadata (`unpacker`, `orders`,
-`lengths`, `crc_extra`, `fieldnames`). Each message starts as a copy of a template: the
+`lengths`, `crc_extra`, `fieldnames`). Each message is made from a template: the
 instance dict pymavlink's constructor builds, taken from one real instance per type (per
-distinct value of its string fields, whose raw and decoded copies the constructor makes),
-and gets its numbers and arrays from the unpacked payload, so the result is the object
-`decode()` returns: same class, fields, header, `_msgbuf`, `_payload`, `_crc`
+distinct value of its string fields, whose raw and decoded copies the constructor makes):
+a small function generated per type from it (`_state_maker`) stores on a new instance,
+attribute by attribute in the constructor's order, the template's values and the numbers
+and arrays of the unpacked payload, so the result is the object `decode()` returns: same
+class, attributes in the same order, header, `_msgbuf`, `_payload`, `_crc`
 (tests/unit/test_tlog_reader_decode.py checks every message type). A constructor that does
 more than that (none, as pymavlink generates them now) runs for every message instead.
 Nothing about MAVLink messages is defined here.
@@ -41,6 +43,7 @@ _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 # header layouts, as pymavlink's own mav10_unpacker / mav20_unpacker (ints, not a magic char)
 _V1_HEADER = struct.Struct("<BBBBBB")
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
+V2_HEADER = _V2_HEADER  # for a splitter that hands decode_v2_fields the fields
 _HEADER_V1, _HEADER_V2 = mavlink.HEADER_LEN_V1, mavlink.HEADER_LEN_V2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 # pymavlink's own handle on fastcrc's CRC-16/MCRF4XX (None without fastcrc: x25crc then)
@@ -52,6 +55,9 @@ _new = object.__new__
 _CRC = struct.Struct("<H")  # the CRC after the payload, as pymavlink's _pack() packs it
 _SEQ_MOD = 256  # sequence numbers wrap as pymavlink's send() wraps them
 _V2_WIRE = "2.0"  # the dialect module's WIRE_PROTOCOL_VERSION when _pack() writes MAVLink2
+# `_NO_BYTES + frame` is bytearray(frame), a new bytearray holding a copy of the frame, without
+# the constructor's argument parsing (half the instructions); never changed itself
+_NO_BYTES = bytearray()
 
 
 def _plain_attributes() -> frozenset[str]:
@@ -76,9 +82,8 @@ class _Plan:
     """How one message type's unpacked payload becomes the object decode() returns."""
 
     __slots__ = (
-        "args", "arrays", "cls", "crc_extra", "direct", "fields", "names", "scalar_get",
-        "scalar_names", "size", "template", "templates", "text_key", "text_tips", "unpack",
-        "unpack_from",
+        "args", "cls", "crc_extra", "fields", "make", "names", "size", "template", "templates",
+        "text_key", "text_tips", "unpack", "unpack_from", "zeros",
     )  # fmt: skip
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
@@ -86,6 +91,7 @@ class _Plan:
         self.unpack = cls.unpacker.unpack
         self.unpack_from = cls.unpacker.unpack_from
         self.size = cls.unpacker.size
+        self.zeros = bytes(self.size)  # enough to pad any trimmed payload to the full size
         self.crc_extra = bytes((cls.crc_extra,))
         self.names = tuple(cls.fieldnames)
         sample = self.unpack(bytes(self.size))  # zeros: tells bytes (char[]) from numbers
@@ -99,24 +105,15 @@ class _Plan:
         self.text_key = operator.itemgetter(*self.text_tips) if text else None
         self.templates: dict[Any, dict[str, Any]] = {}  # by string value(s)
         self.template = _template(cls, self.names, self.args, text)
-        # no arrays, no strings: the unpacked tuple maps straight onto the field names
-        self.direct: tuple[str, ...] | None = None
-        if self.template is not None and not text and sum(lengths) == len(lengths):
-            wire = [""] * len(order)
-            for i, name in enumerate(self.names):
-                wire[order[i]] = name
-            self.direct = tuple(wire)
-        # otherwise: scalars by position, arrays as lists, strings from the template
-        skip = set(text)
-        scalars = [(self.names[i], tip) for i, (tip, n) in enumerate(picks)
-                   if n == 1 and i not in skip]  # fmt: skip
-        self.scalar_names = tuple(name for name, _ in scalars)
-        self.scalar_get = _getter([tip for _, tip in scalars])
-        self.arrays = tuple(
-            (self.names[i], tip, tip + n)
-            for i, (tip, n) in enumerate(picks)
-            if n > 1 and i not in skip
-        )
+        # the instance's attributes from the unpacked tuple (see _state_maker)
+        self.make: Callable[..., None] | None = None
+        if self.template is not None:
+            skip = set(text)
+            scalars = {self.names[i]: tip for i, (tip, n) in enumerate(picks)
+                       if n == 1 and i not in skip}  # fmt: skip
+            arrays = {self.names[i]: range(tip, tip + n) for i, (tip, n) in enumerate(picks)
+                      if n > 1 and i not in skip}  # fmt: skip
+            self.make = _state_maker(cls.msgname, self.template, scalars, arrays, bool(text))
 
     def template_for(self, t: tuple[Any, ...]) -> dict[str, Any]:
         """The instance dict for a message with these string values: what the constructor
@@ -141,16 +138,6 @@ class _Plan:
 def _terminated(args: list[Any]) -> list[Any]:
     """Constructor arguments with strings cut at their NULs, as decode() passes them."""
     return [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in args]
-
-
-def _getter(tips: list[int]) -> Callable[[tuple], tuple]:
-    """A function from the unpacked tuple to the values at `tips`, as a tuple."""
-    if not tips:
-        return lambda t: ()
-    if len(tips) == 1:
-        only = tips[0]
-        return lambda t: (t[only],)
-    return operator.itemgetter(*tips)
 
 
 def _template(
@@ -217,37 +204,30 @@ class _Encoding:
     passes them to its Struct: numbers as they are, arrays element by element (`a[0]`,
     `a[1]`...), strings (char[]) as the raw bytes kept in `_NAME_raw`."""
 
-    __slots__ = ("crc_extra", "pack", "spreads", "values")
+    __slots__ = ("crc_extra", "payload")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
-        self.pack = cls.unpacker.pack
         self.crc_extra = bytes((cls.crc_extra,))
         sample = cls.unpacker.unpack(bytes(cls.unpacker.size))  # zeros: bytes are char[]
         wire = [""] * len(cls.orders)  # field names in wire order
         for i, name in enumerate(cls.fieldnames):
             wire[cls.orders[i]] = name
-        attrs, spreads, tip = [], [], 0
+        args, tip = [], 0
         for name, n in zip(wire, cls.lengths, strict=True):
             text = isinstance(sample[tip], bytes)
-            attrs.append(f"_{name}_raw" if text else name)
-            spreads.append(operator.itemgetter(*range(n)) if n > 1 and not text else None)
-            tip += 1 if text else n
-        get = operator.attrgetter(*attrs)
-        self.values = get if len(attrs) > 1 else lambda m: (get(m),)
-        self.spreads = tuple(spreads) if any(spreads) else None
-
-    def payload(self, msg: mavlink.MAVLink_message) -> bytes:
-        """The untruncated payload pymavlink's pack() would build from `msg` now."""
-        values = self.values(msg)
-        if self.spreads is None:
-            return self.pack(*values)
-        args: list[Any] = []
-        for v, spread in zip(values, self.spreads, strict=True):
-            if spread is None:
-                args.append(v)
+            if text:
+                args.append(f"m._{name}_raw")
+            elif n > 1:
+                args += [f"m.{name}[{k}]" for k in range(n)]
             else:
-                args.extend(spread(v))
-        return self.pack(*args)
+                args.append(f"m.{name}")
+            tip += 1 if text else n
+        # the untruncated payload pymavlink's pack() would build from a message now: its
+        # Struct's pack of the same expressions, generated as pymavlink generates pack()
+        source = f"def payload(m):\n    return pack({', '.join(args)})\n"
+        namespace = {"pack": cls.unpacker.pack}
+        exec(compile(source, f"<payload of {cls.msgname}>", "exec"), namespace)
+        self.payload: Callable[[mavlink.MAVLink_message], bytes] = namespace["payload"]
 
 
 class FastEncoder:
@@ -271,15 +251,20 @@ class FastEncoder:
         Anything that makes pymavlink's pack() raise (a missing field, a value out of range)
         is found before any state changes: False, so pymavlink raises its own error.
         """
+        return self.send_frame(mav, msg) is not None
+
+    def send_frame(self, mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes | None:
+        """`send`, returning the frame written (what the message's `_msgbuf` now holds), or
+        None when pymavlink's path must send it (nothing done)."""
         if (
             mav.signing.sign_outgoing
             or mav.send_callback is not None
             or mavlink.WIRE_PROTOCOL_VERSION != _V2_WIRE
         ):
-            return False
+            return None
         enc = self._encodings.get(type(msg)) or self._encoding(type(msg))
         if enc is None:
-            return False
+            return None
         try:
             payload = enc.payload(msg)
             msg_id, seq = msg._header.msgId, mav.seq
@@ -288,21 +273,30 @@ class FastEncoder:
             mlen, src, comp = len(body), mav.srcSystem, mav.srcComponent
             head = _V2_HEADER.pack(_V2, mlen, 0, 0, seq, src, comp, msg_id & 0xFFFF, msg_id >> 16)
         except Exception:
-            return False
+            return None
         unsigned = head + body
         crc = _CRC16(unsigned[1:] + enc.crc_extra)
         frame = unsigned + _CRC.pack(crc)
-        # what _pack() leaves on the message, in its order
+        # what _pack() leaves on the message, in its order; the header as
+        # _Header(msg_id, 0, 0, mlen, seq, src, comp) builds it, its __init__'s stores inline
         msg._payload = body
-        msg._header = _Header(msg_id, 0, 0, mlen, seq, src, comp)
-        msg._msgbuf = bytearray(frame)
+        header = _new(_Header)
+        header.mlen = mlen
+        header.seq = seq
+        header.srcSystem = src
+        header.srcComponent = comp
+        header.msgId = msg_id
+        header.incompat_flags = 0
+        header.compat_flags = 0
+        msg._header = header
+        msg._msgbuf = _NO_BYTES + frame
         msg._crc = crc
         # what send() does with the frame
         mav.file.write(frame)
         mav.seq = (seq + 1) % _SEQ_MOD
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(frame)
-        return True
+        return frame
 
 
 class FastDecoder:
@@ -342,12 +336,46 @@ class FastDecoder:
     def decode_unsigned_v2(self, frame: bytes) -> mavlink.MAVLink_message | None:
         """`decode()` for a splitter that has cut `frame` as one whole unsigned MAVLink2 frame
         (its length from its own header): the message, or None for an id the dialect does not
-        know (pymavlink's parser is the one to report those); MAVError on a bad CRC."""
+        know (pymavlink's parser is the one to report those); MAVError on a bad CRC.
+
+        The link's splitter, which has unpacked the header already, calls
+        `decode_v2_fields` directly."""
         _magic, mlen, flags, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(frame)
-        msg_id = low | high << 16
-        plan = self._plans.get(msg_id) or self._plan(msg_id)
+        return self.decode_v2_fields(frame, mlen, flags, compat, seq, src, comp, low | high << 16)
+
+    def decode_v2_fields(
+        self,
+        frame: bytes,
+        mlen: int,
+        flags: int,
+        compat: int,
+        seq: int,
+        src: int,
+        comp: int,
+        msg_id: int,
+    ) -> mavlink.MAVLink_message | None:
+        """`decode_unsigned_v2` given the frame's header fields (as V2_HEADER unpacks them,
+        the message id joined): `_build`'s steps, inline (this runs for every message the
+        link receives)."""
+        try:
+            plan = self._plans[msg_id]
+        except KeyError:
+            plan = self._plan(msg_id)
         if plan is None:
             return None
+        make = plan.make
+        if make is None:  # a constructor that must run: _build's general path
+            header = _Header(msg_id, flags, compat, mlen, seq, src, comp)
+            return self._build(plan, frame, _HEADER_V2, header)
+        crc = frame[-2] | frame[-1] << 8
+        # what the CRC covers (with crc_extra): the header after the magic, the payload
+        covered = frame[1:-2]
+        if _CRC16(covered + plan.crc_extra) != crc:
+            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
+        if mlen >= plan.size:
+            t = plan.unpack_from(frame, _HEADER_V2)  # extensions unknown to the dialect: cut
+        else:  # MAVLink2 drops trailing zero bytes: the payload padded with zeros, as ljust would
+            t = plan.unpack_from(covered + plan.zeros, _HEADER_V2 - 1)
         # _Header(msg_id, flags, compat, mlen, seq, src, comp), its __init__'s stores inline
         header = _new(_Header)
         header.mlen = mlen
@@ -357,7 +385,14 @@ class FastDecoder:
         header.msgId = msg_id
         header.incompat_flags = flags
         header.compat_flags = compat
-        return self._build(plan, frame, _HEADER_V2, header)
+        text_key = plan.text_key
+        if text_key is None:
+            template = plan.template
+        else:
+            template = plan.templates.get(text_key(t)) or plan.template_for(t)
+        msg = _new(plan.cls)
+        make(msg, t, template, header, _NO_BYTES + frame, crc)
+        return msg
 
     def _build(
         self, plan: _Plan, frame: bytes, header_len: int, header: mavlink.MAVLink_header
@@ -366,36 +401,72 @@ class FastDecoder:
         crc = frame[-2] | frame[-1] << 8
         if _CRC16(frame[1:-2] + plan.crc_extra) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {header.msgId}")
-        mlen = header.mlen
-        if mlen >= plan.size:
+        if header.mlen >= plan.size:
             t = plan.unpack_from(frame, header_len)  # extensions unknown to the dialect: cut
         else:  # MAVLink2 drops trailing zero bytes
             t = plan.unpack(frame[header_len:-2].ljust(plan.size, b"\x00"))
-        template = plan.template
-        if template is None:
-            msg = _construct(plan, t)
-            state = msg.__dict__
-        else:
-            # the instance pymavlink's constructor would build, without running it per message
-            msg = object.__new__(plan.cls)
-            if plan.direct is not None:
-                state = template.copy()
-                state.update(zip(plan.direct, t, strict=True))
-            else:
-                if plan.text_key is not None:
-                    template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
-                state = template.copy()
-                state.update(zip(plan.scalar_names, plan.scalar_get(t), strict=True))
-                for name, a, b in plan.arrays:
-                    state[name] = list(t[a:b])
-            msg.__dict__ = state
-        # what decode() sets after construction (_signed: False, as the constructor left it)
         buf = bytearray(frame)
-        state["_msgbuf"] = buf
-        state["_payload"] = buf[_PAYLOAD_FROM:-2]
-        state["_crc"] = crc
-        state["_header"] = header
+        if plan.make is None:
+            msg = _construct(plan, t)
+            # what decode() sets after construction (_signed: False, as _construct sets it)
+            msg._msgbuf = buf
+            msg._payload = buf[_PAYLOAD_FROM:-2]
+            msg._crc = crc
+            msg._header = header
+            return msg
+        # the instance pymavlink's constructor would build, without running it per message
+        template = plan.template
+        if plan.text_key is not None:
+            template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
+        msg = _new(plan.cls)
+        plan.make(msg, t, template, header, buf, crc)
         return msg
+
+
+# what decode() sets after construction, from a state maker's arguments
+_SET_BY_DECODE = {
+    "_msgbuf": "buf",
+    "_payload": f"buf[{_PAYLOAD_FROM}:-2]",
+    "_crc": "crc",
+    "_header": "header",
+}
+
+
+def _state_maker(
+    name: str,
+    template: dict[str, Any],
+    scalars: dict[str, int],
+    arrays: dict[str, range],
+    per_value: bool,
+) -> Callable[..., None]:
+    """A function (msg, t, tm, header, buf, crc) that sets on a new, empty `msg` what
+    pymavlink's constructor and then decode() leave on it, attribute by attribute in the
+    constructor's order (so the instance keeps its attributes as the constructor's would,
+    in its class's shared layout): each field from the unpacked tuple `t` at its place (an
+    array field as the list of its items, as decode() passes it), what decode() sets from
+    the arguments (`_payload` is msgbuf[6:-2], as decode() slices it), and the rest from the
+    template: read from `tm` per message when the type has string fields (`per_value`: a
+    template per value, what the constructor derives from them), else the template's own
+    objects, bound once. Generated per type, as pymavlink generates its own per-type code.
+    """
+    lines, constants = [], {}
+    for k, key in enumerate(template):
+        if key in _SET_BY_DECODE:
+            value = _SET_BY_DECODE[key]
+        elif key in scalars:
+            value = f"t[{scalars[key]}]"
+        elif key in arrays:
+            value = "[" + ", ".join(f"t[{i}]" for i in arrays[key]) + "]"
+        elif per_value:
+            value = f"tm[{key!r}]"
+        else:
+            value = f"_c{k}"
+            constants[value] = template[key]
+        lines.append(f"    msg.{key} = {value}")
+    source = "def make(msg, t, tm, header, buf, crc):\n" + "\n".join(lines) + "\n"
+    namespace: dict[str, Any] = dict(constants)
+    exec(compile(source, f"<state maker of {name}>", "exec"), namespace)
+    return namespace["make"]
 
 
 def _construct(plan: _Plan, t: tuple[Any, ...]) -> mavlink.MAVLink_message:

@@ -9,6 +9,7 @@ import random
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion import mavframe
 from companion.mavframe import FastDecoder
 
 
@@ -31,6 +32,9 @@ def _same(a: mavlink.MAVLink_message, b: mavlink.MAVLink_message) -> None:
     state_a = sorted((k, repr(v)) for k, v in vars(a).items() if k != "_header")
     state_b = sorted((k, repr(v)) for k, v in vars(b).items() if k != "_header")
     assert state_a == state_b  # every attribute pymavlink's constructor sets, same values
+    assert list(vars(a)) == list(vars(b))  # in the same order
+    assert [type(v) for v in vars(a).values()] == [type(v) for v in vars(b).values()]
+    assert type(a._msgbuf) is bytearray and type(a._payload) is bytearray
     assert a.get_seq() == b.get_seq() and a.get_srcComponent() == b.get_srcComponent()
 
 
@@ -60,6 +64,7 @@ def test_every_message_type_decodes_like_pymavlink(trim):
                 assert type(got._header) is type(want._header)
             checked += 1
     assert checked > 200
+    assert not mavframe._NO_BYTES  # the empty bytearray copies are made from, still empty
 
 
 def test_unknown_ids_are_left_to_pymavlink_by_the_splitters_entry():
@@ -77,3 +82,42 @@ def test_bad_crc_and_length_raise_like_pymavlink():
     frame[1] += 1
     with pytest.raises(mavlink.MAVError, match="length"):
         FastDecoder().decode(bytes(frame))
+
+
+def test_messages_share_only_what_pymavlinks_share():
+    """Two decodes of one frame: new lists for array fields, new buffers, the class's own
+    objects (_fieldnames) as the constructor stores them."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytes(
+        mav.distance_sensor_encode(5, 3, 255, 87, 1, 0, 0, 0, 0.0, 0.0, [1.0, 0.5, 0.0, 0.0]).pack(
+            mav
+        )
+    )
+    fast = FastDecoder()
+    a, b = fast.decode_unsigned_v2(frame), fast.decode_unsigned_v2(frame)
+    want = mavlink.MAVLink(None).decode(bytearray(frame))
+    _same(a, want)
+    assert a.quaternion == b.quaternion and a.quaternion is not b.quaternion
+    assert a._msgbuf is not b._msgbuf and a._payload is not b._payload
+    assert a._header is not b._header
+    assert a._fieldnames is want._fieldnames
+    a.quaternion[0] = 2.0
+    a.distance = 1
+    _same(b, want)
+
+
+def test_the_constructor_path_decodes_like_pymavlink():
+    """Types whose constructor must run (no template; none in the dialect today) take
+    _build's general path: still pymavlink's objects."""
+    rng = random.Random(9)
+    reference = mavlink.MAVLink(None)
+    fast = FastDecoder()
+    for msg_id, cls in sorted(mavlink.mavlink_map.items()):
+        fast._plan(msg_id).make = None
+        payload = bytes(rng.randrange(256) for _ in range(cls.unpacker.size))
+        frame = _frame(msg_id, payload, v2=True)
+        try:
+            want = reference.decode(bytearray(frame))
+        except mavlink.MAVError:
+            continue
+        _same(fast.decode_unsigned_v2(frame), want)
