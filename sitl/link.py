@@ -12,9 +12,10 @@ import hashlib
 import inspect
 import operator
 import random
+import re
 import struct
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -130,12 +131,67 @@ def payload_of(msg: mav.MAVLink_message | Outgoing) -> bytes:
     return cached
 
 
+class _Layout:
+    """How pymavlink's generated `pack()` lays out the first `count` constructor arguments of
+    one message type (all of them, or the base fields without the MAVLink2 extensions, which
+    come last both as arguments and on the wire): the wire order, the non-char array fields
+    to spread, and the struct of those wire fields."""
+
+    __slots__ = ("arrays", "order", "pack")
+
+    def __init__(self, cls: type, count: int) -> None:
+        position = {name: i for i, name in enumerate(cls.fieldnames)}
+        wire = cls.ordered_fieldnames[:count]
+        order = [position[name] for name in wire]
+        if sorted(order) != list(range(count)):
+            raise TypeError(
+                f"{cls.__name__}: its first {count} fields are not its first on the wire"
+            )
+        getter = operator.itemgetter(*order)
+        self.order = getter if len(order) > 1 else (lambda args: (getter(args),))
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        # spread from the last so the earlier wire positions stay where they are
+        self.arrays = tuple(
+            i for i in reversed(range(count)) if lengths[wire[i]] and types[wire[i]] != "char"
+        )
+        # one struct code (with its count) per wire field: "<IHHHBBBBff4fB" -> I, H, ... 4f, B
+        codes = _FORMAT_CODE.findall(cls.unpacker.format[1:])
+        self.pack = struct.Struct("<" + "".join(codes[:count])).pack
+
+    def payload(self, args: tuple[Any, ...]) -> bytes:
+        """The packed wire fields, untrimmed."""
+        values: Any = self.order(args)
+        if self.arrays:
+            values = list(values)
+            for i in self.arrays:
+                values[i : i + 1] = values[i]  # an array field becomes its elements
+        return self.pack(*values)
+
+
+_FORMAT_CODE = re.compile(r"\d*[a-zA-Z?]")
+
+
 class Packer:
     """One message type packed straight from its constructor arguments: the bytes of
     pymavlink's generated `pack()` without building the message object first (which costs
-    more than the packing, for a message only ever serialised)."""
+    more than the packing, for a message only ever serialised).
 
-    __slots__ = ("_arrays", "_n", "_pack", "_wire_order", "cls", "defaults", "ident")
+    Called without the MAVLink2 extension arguments, it packs the base fields alone when the
+    extensions' defaults pack to zero bytes: those trailing zeros are what MAVLink2 trims
+    from every payload, so the trimmed payload is the same."""
+
+    __slots__ = (
+        "_arrays",
+        "_base",
+        "_full",
+        "_n",
+        "_pack",
+        "_wire_order",
+        "cls",
+        "defaults",
+        "ident",
+    )
 
     def __init__(self, cls: type) -> None:
         self.cls = cls
@@ -145,49 +201,65 @@ class Packer:
         self._n = len(params)
         # trailing optional arguments (MAVLink2 extensions), filled in as the constructor does
         self.defaults = tuple(p.default for p in params if p.default is not inspect.Parameter.empty)
-        position = {name: i for i, name in enumerate(cls.fieldnames)}
-        order = [position[name] for name in cls.ordered_fieldnames]
-        getter = operator.itemgetter(*order)
-        self._wire_order = getter if len(order) > 1 else (lambda args: (getter(args),))
-        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-        arrays = [
-            i
-            for i, (name, length) in enumerate(
-                zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
-            )
-            if length and types[name] != "char"
-        ]
-        # spread from the last so the earlier wire positions stay where they are
-        self._arrays = tuple(reversed(arrays))
-        self._pack = cls.unpacker.pack
+        self._full = full = _Layout(cls, self._n)
+        # the full layout's parts as attributes: __call__ inlines its payload() (every message)
+        self._wire_order, self._arrays, self._pack = full.order, full.arrays, full.pack
+        self._base: _Layout | None = None
+        if self.defaults:
+            n_base = self._n - len(self.defaults)
+            base = _Layout(cls, n_base)
+            zeros = tuple(_zero(cls, name) for name in cls.fieldnames[:n_base])
+            whole = full.payload(zeros + self.defaults)
+            head = base.payload(zeros)
+            if whole == head + bytes(len(whole) - len(head)):
+                self._base = base  # the defaults are zeros on the wire, after the base fields
         self.ident = _ident(cls)
 
     def __call__(self, *args: Any) -> Outgoing:
         """The message with these constructor arguments, its payload packed now."""
+        if len(args) == self._n:
+            values = self._wire_order(args)
+            if self._arrays:
+                values = list(values)
+                for i in self._arrays:
+                    values[i : i + 1] = values[i]  # an array field becomes its elements
+            payload = self._pack(*values)
+        else:
+            args, payload = self._short(args)
+        # Outgoing(...) without its Python-level __new__ (a tuple built in C); _trim, inline
+        return _new_tuple(Outgoing, (self, args, payload.rstrip(b"\x00") or payload[:1]))
+
+    def _short(self, args: tuple[Any, ...]) -> tuple[tuple[Any, ...], bytes]:
+        """Arguments without some trailing extensions: (the arguments, the untrimmed payload)."""
         missing = self._n - len(args)
-        if missing:
-            if not 0 < missing <= len(self.defaults):
-                raise TypeError(f"{self.cls.__name__}: {len(args)} arguments for {self._n}")
-            args += self.defaults[-missing:]
-        values = self._wire_order(args)
-        if self._arrays:
-            values = list(values)
-            for i in self._arrays:
-                values[i : i + 1] = values[i]  # an array field becomes its elements
-        payload = self._pack(*values)
-        return Outgoing(self, args, payload.rstrip(b"\x00") or payload[:1])  # _trim, inline
+        if not 0 < missing <= len(self.defaults):
+            raise TypeError(f"{self.cls.__name__}: {len(args)} arguments for {self._n}")
+        if missing == len(self.defaults) and self._base is not None:
+            return args, self._base.payload(args)  # the constructor fills in the same defaults
+        args += self.defaults[-missing:]
+        return args, self._full.payload(args)
 
 
-class Outgoing:
+def _zero(cls: type, field: str) -> Any:
+    """A field's all-zero value: NUL text, a list of zeros for an array, else 0."""
+    kind = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))[field]
+    length = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))[field]
+    if kind == "char":
+        return bytes(1)
+    return [0] * length if length else 0
+
+
+_new_tuple = tuple.__new__
+
+
+class Outgoing(NamedTuple):
     """A message built by a `Packer`: its MAVLink2 payload, plus its arguments for the rare
-    link that needs pymavlink's own packing (signing)."""
+    link that needs pymavlink's own packing (signing). A tuple, so that making one (one per
+    message sent) runs no Python code."""
 
-    __slots__ = ("args", "packer", "payload")
-
-    def __init__(self, packer: Packer, args: tuple[Any, ...], payload: bytes) -> None:
-        self.packer = packer
-        self.args = args
-        self.payload = payload
+    packer: Packer
+    args: tuple[Any, ...]
+    payload: bytes
 
     def message(self) -> mav.MAVLink_message:
         """The pymavlink message object with the same fields."""
@@ -487,9 +559,35 @@ class Link:
     # --- bytes out ---------------------------------------------------------------------------
 
     def send(self, msg: mav.MAVLink_message | Outgoing, now: float) -> None:
-        """Encode with this link's sequence/signing and queue (through the fault injector)."""
+        """Encode with this link's sequence/signing and queue (through the fault injector).
+
+        An Outgoing on an unsigned link without faults (every message of a plain campaign
+        run) is framed here, as frame_v2 frames it, without the calls around it."""
         if self.closed:
             return
+        m = self.mav
+        if type(msg) is not Outgoing or m.signing.sign_outgoing or self.faults.active:
+            self._send_any(msg, now)
+            return
+        payload = msg.payload
+        ident, extra = msg.packer.ident
+        seq = m.seq
+        covered = _HEADER.pack(len(payload), seq, m.srcSystem, m.srcComponent, ident) + payload
+        m.seq = (seq + 1) & 0xFF
+        crc = (
+            _FAST_CRC(covered + extra, _CRC_INIT)
+            if _FAST_CRC is not None
+            else _crc16(covered + extra)
+        )
+        packet = b"\xfd" + covered + _CRC_FIELD.pack(crc)
+        out = self._out
+        if len(out) + len(packet) > self.tx_limit:
+            self.tx_overflow += 1
+            return
+        out += packet
+
+    def _send_any(self, msg: mav.MAVLink_message | Outgoing, now: float) -> None:
+        """send() for any message on any link: pymavlink signs, the fault injector decides."""
         m = self.mav
         if m.signing.sign_outgoing:
             packet = msg.pack(m)  # pymavlink signs (timestamp, link id, SHA-256)
@@ -504,11 +602,7 @@ class Link:
             if when > now:
                 self._out_delayed.append((when, packet))
                 return
-        out = self._out
-        if len(out) + len(packet) > self.tx_limit:
-            self.tx_overflow += 1
-            return
-        out += packet
+        self._append(packet)
 
     def _append(self, packet: bytes) -> None:
         if len(self._out) + len(packet) > self.tx_limit:

@@ -116,6 +116,12 @@ class Telemetry:
         self._motor_map_rev = -1
         self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
         self._range = (0, 0, 0)
+        rf = sim.cfg.rangefinder
+        self._no_echo_cm, self._range_type, self._range_id = (
+            rf.no_echo_cm,
+            rf.sensor_type,
+            rf.instance,
+        )
         self.builders: dict[int, Callable[[], Outgoing | None]] = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             mav.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -265,26 +271,22 @@ class Telemetry:
         return self._range
 
     def distance_sensor(self) -> Outgoing:
-        """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range."""
+        """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range.
+
+        Sent without its MAVLink2 extensions (fov, quaternion, signal quality: all zero,
+        as the Packer fills them in), which packs only the base fields: the same bytes."""
         sim = self.sim
-        rf = sim.cfg.rangefinder
-        lo, hi, orient = self._range_limits_cm()
+        p = sim.params
+        if self._range_rev != p.revision:
+            self._range_limits_cm()
+        lo, hi, orient = self._range
         cm = sim.range_cm
-        current = rf.no_echo_cm if cm is None or cm > hi else max(lo, cm)
-        return DISTANCE_SENSOR(
-            self._ms(),
-            lo,
-            hi,
-            current,
-            rf.sensor_type,
-            rf.instance,
-            orient,
-            0,
-            0.0,
-            0.0,
-            [0.0, 0.0, 0.0, 0.0],
-            0,
-        )
+        current = self._no_echo_cm if cm is None or cm > hi else (cm if cm > lo else lo)
+        if self._cache_tick != sim.ticks:  # self._ms(), inline: 20 messages a second
+            ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
+        else:
+            ms = self._now_ms
+        return DISTANCE_SENSOR(ms, lo, hi, current, self._range_type, self._range_id, orient, 0)
 
     def rangefinder(self) -> Outgoing:
         sim = self.sim

@@ -46,7 +46,7 @@ class VirtualEndpoint:
         link = self.link
         if self._closed or link.closed:  # _check(), inline: read and wait run every tick
             self._refuse()
-        return link.take()
+        return link.take() if link._out else b""  # the companion reads twice a tick
 
     def wait(self, timeout_s: float) -> None:
         """Nothing to read: advance the simulation one tick (no-op for timeout_s <= 0 or when
@@ -54,7 +54,7 @@ class VirtualEndpoint:
         link = self.link
         if self._closed or link.closed:
             self._refuse()
-        if timeout_s > 0 and not link.pending():
+        if timeout_s > 0 and not link._out:  # not link.pending(), without the call
             self._sitl.sim.step()  # VirtualSitl.step, one call shorter
 
     def close(self) -> None:
