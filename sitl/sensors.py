@@ -65,8 +65,11 @@ class Rangefinder:
 
     def echo_m(self, world: World, x: float, y: float, bearing_rad: float) -> float:
         """Nearest surface in the cone (m), inf when nothing within max_cm (cacheable)."""
-        bearings = [bearing_rad + o for o in self._offsets]
-        return world.cone_distance(x, y, bearings, self._max_m)
+        cos, sin = math.cos, math.sin
+        # cone_distance(x, y, [bearing_rad + o for o in offsets], ...) with its rays' cos and
+        # sin taken here: one list instead of two, the same floats
+        dirs = [(cos(b := bearing_rad + o), sin(b)) for o in self._offsets]
+        return world.cone_distance_dirs(x, y, dirs, self._max_m)
 
     def measure(self, echo_m: float, terrain: Terrain, rng: random.Random) -> int | None:
         """Distance in cm (min_cm..max_cm) with noise and dropouts, or None for no echo."""

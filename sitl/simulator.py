@@ -28,6 +28,7 @@ from sitl.vehicle import Battery, Head, RoverBody
 
 PARAMS_PER_TICK = 20  # PARAM_REQUEST_LIST answers are paced like ArduPilot's background sender
 _DUE_SLACK_S = 1e-9  # a sensor reading is due this much before its time (float drift)
+_RAD_PER_DEG = math.pi / 180.0  # CPython's math.radians factor (Modules/mathmodule.c)
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,8 @@ class Simulator:
         key = (body.x, body.y, body.heading, self.head.angle_deg)
         if key != self._sensor_pose:
             # geometry only changes when the rover or the head moves: cache it, not the noise
-            bearing = body.heading + math.radians(self.head.angle_deg)
+            # math.radians(x) is x * (pi / 180) in CPython: the same product, no call
+            bearing = body.heading + self.head.angle_deg * _RAD_PER_DEG
             self._sensor_pose = key
             self._lamp_counts = self.light_sensor.lamp_counts(self.world, body.x, body.y, bearing)
             self._echo_m = self.range_sensor.echo_m(self.world, body.x, body.y, bearing)
@@ -210,8 +212,10 @@ class Simulator:
                 light_msg = NAMED_VALUE_FLOAT(
                     round(now * 1000.0) & 0xFFFFFFFF, self._light_name, float(self.light_counts)
                 )
-        # the earliest of the two: min(a, b) - slack == min(a - slack, b - slack), exactly
-        self._next_sense = min(self._next_light, self._next_range) - _DUE_SLACK_S
+        # the earliest of the two: min(a, b) - slack == min(a - slack, b - slack), exactly;
+        # min(a, b) written out (it keeps a unless b < a)
+        a, b = self._next_light, self._next_range
+        self._next_sense = (b if b < a else a) - _DUE_SLACK_S
         return light_msg
 
     def _deliver_held(self, now: float) -> None:

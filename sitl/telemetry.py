@@ -105,12 +105,14 @@ class Geo:
 
 
 class Telemetry:
-    """Builds messages on demand; each at most once per tick, shared by all links."""
+    """Builds messages on demand. Every builder is a pure function of the simulator's state
+    (none draws a random number or changes anything but a cache of parameter-derived values),
+    and nothing changes that state while a tick serves its links, so a message built twice
+    in a tick (two links, a stream and a request) is the same message: no per-tick cache."""
 
     def __init__(self, sim: Simulator) -> None:
         self.sim = sim
-        self._cache: dict[int, Outgoing] = {}
-        self._cache_tick = -1
+        self._ms_tick = -1  # the tick whose time_boot_ms _now_ms holds
         self._now_ms = 0
         self._range_rev = -1
         self._motor_map_rev = -1
@@ -142,20 +144,14 @@ class Telemetry:
     def build(self, msgid: int) -> Outgoing | None:
         """The message for `msgid` now (None: not available, e.g. no EKF origin yet)."""
         sim = self.sim
-        if self._cache_tick != sim.ticks:
-            self._cache.clear()
-            self._cache_tick = sim.ticks
+        if self._ms_tick != sim.ticks:
+            self._ms_tick = sim.ticks
             self._now_ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
-        msg = self._cache.get(msgid)
-        if msg is None:
-            msg = self.builders[msgid]()
-            if msg is not None:
-                self._cache[msgid] = msg
-        return msg
+        return self.builders[msgid]()
 
     def _ms(self) -> int:
         """time_boot_ms now: worked out once per tick by build(), which calls the builders."""
-        if self._cache_tick != self.sim.ticks:  # a builder called on its own
+        if self._ms_tick != self.sim.ticks:  # a builder called on its own
             return round(self.sim.time_s * 1000.0) & 0xFFFFFFFF
         return self._now_ms
 
@@ -282,10 +278,8 @@ class Telemetry:
         lo, hi, orient = self._range
         cm = sim.range_cm
         current = self._no_echo_cm if cm is None or cm > hi else (cm if cm > lo else lo)
-        if self._cache_tick != sim.ticks:  # self._ms(), inline: 20 messages a second
-            ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
-        else:
-            ms = self._now_ms
+        # self._ms(), inline: 20 messages a second
+        ms = self._now_ms if self._ms_tick == sim.ticks else round(sim.time_s * 1000.0) & 0xFFFFFFFF
         return DISTANCE_SENSOR(ms, lo, hi, current, self._range_type, self._range_id, orient, 0)
 
     def rangefinder(self) -> Outgoing:

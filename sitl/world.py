@@ -158,7 +158,13 @@ class World:
         same float operations; what the rays share (the offsets to each obstacle) is computed
         once, and one running best serves them all, since only the minimum is wanted."""
         cos, sin = math.cos, math.sin
-        dirs = [(cos(b), sin(b)) for b in bearings_rad]
+        return self.cone_distance_dirs(ox, oy, [(cos(b), sin(b)) for b in bearings_rad], max_m)
+
+    def cone_distance_dirs(
+        self, ox: float, oy: float, dirs: Sequence[tuple[float, float]], max_m: float
+    ) -> float:
+        """cone_distance with each ray given as (cos bearing, sin bearing), for a caller that
+        works the bearings out as it makes them."""
         best = max_m
         hit = False
         neg_eps, eps = _NEG_EPS, _EPS
