@@ -268,11 +268,13 @@ class Simulator:
         if light_msg is not None and link.active:
             link.send(light_msg, now)
         if now >= link.next_stream_due:
-            build = self.telemetry.build
-            for msgid in link.due_streams(now):
-                msg = build(msgid)
-                if msg is not None:
-                    link.send(msg, now)
+            due = link.due_streams(now)
+            if due:
+                builders = self.telemetry.builders_now()  # build(msgid), one call less each
+                for msgid in due:
+                    msg = builders[msgid]()
+                    if msg is not None:
+                        link.send(msg, now)
         while link.requested:
             msg = self.telemetry.build(link.requested.popleft())
             if msg is not None:

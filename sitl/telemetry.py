@@ -149,6 +149,15 @@ class Telemetry:
             self._now_ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
         return self.builders[msgid]()
 
+    def builders_now(self) -> dict[int, Callable[[], Outgoing | None]]:
+        """The builders, ready to be called for this tick: `build(msgid)` is
+        `builders_now()[msgid]()`."""
+        sim = self.sim
+        if self._ms_tick != sim.ticks:
+            self._ms_tick = sim.ticks
+            self._now_ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
+        return self.builders
+
     def _ms(self) -> int:
         """time_boot_ms now: worked out once per tick by build(), which calls the builders."""
         if self._ms_tick != self.sim.ticks:  # a builder called on its own

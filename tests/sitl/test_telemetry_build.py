@@ -33,7 +33,7 @@ def test_every_builder_is_a_pure_function_of_the_state() -> None:
         for msgid in tel.builders:
             first = tel.build(msgid)
             again = tel.build(msgid)
-            direct = tel.builders[msgid]()
+            direct = tel.builders_now()[msgid]()  # what Simulator._serve calls
             if first is None:
                 assert again is None and direct is None
                 continue
