@@ -3,7 +3,7 @@
 # link calls: runs 1 and 3 replays of the same saved recording, prints (3-1)/2.
 # usage: bench/ir_wire.sh TREE RECORDING    (make RECORDING once: bench_wire.py --save FILE)
 TREE=${1:?tree}; REC=${2:?recording}
-PY=/work/main/.venv/bin/python
+PY=${PY:-"$(cd "$(dirname "$0")/.." && pwd)/.venv/bin/python"}  # the project venv unless PY is set
 BENCH=$(cd "$(dirname "$0")" && pwd)
 ir() {
   out=$(mktemp /tmp/cgw.XXXXXX)
