@@ -277,18 +277,9 @@ class FastEncoder:
         unsigned = head + body
         crc = _CRC16(unsigned[1:] + enc.crc_extra)
         frame = unsigned + _CRC.pack(crc)
-        # what _pack() leaves on the message, in its order; the header as
-        # _Header(msg_id, 0, 0, mlen, seq, src, comp) builds it, its __init__'s stores inline
+        # what _pack() leaves on the message, in its order
         msg._payload = body
-        header = _new(_Header)
-        header.mlen = mlen
-        header.seq = seq
-        header.srcSystem = src
-        header.srcComponent = comp
-        header.msgId = msg_id
-        header.incompat_flags = 0
-        header.compat_flags = 0
-        msg._header = header
+        msg._header = _Header(msg_id, 0, 0, mlen, seq, src, comp)
         msg._msgbuf = _NO_BYTES + frame
         msg._crc = crc
         # what send() does with the frame
@@ -355,27 +346,13 @@ class FastDecoder:
         msg_id: int,
     ) -> mavlink.MAVLink_message | None:
         """`decode_unsigned_v2` given the frame's header fields (as V2_HEADER unpacks them,
-        the message id joined): `_build`'s steps, inline (this runs for every message the
-        link receives)."""
+        the message id joined), for the link's splitter, which has them already."""
         try:
             plan = self._plans[msg_id]
         except KeyError:
             plan = self._plan(msg_id)
         if plan is None:
             return None
-        make = plan.make
-        if make is None:  # a constructor that must run: _build's general path
-            header = _Header(msg_id, flags, compat, mlen, seq, src, comp)
-            return self._build(plan, frame, _HEADER_V2, header)
-        crc = frame[-2] | frame[-1] << 8
-        # what the CRC covers (with crc_extra): the header after the magic, the payload
-        covered = frame[1:-2]
-        if _CRC16(covered + plan.crc_extra) != crc:
-            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msg_id}")
-        if mlen >= plan.size:
-            t = plan.unpack_from(frame, _HEADER_V2)  # extensions unknown to the dialect: cut
-        else:  # MAVLink2 drops trailing zero bytes: the payload padded with zeros, as ljust would
-            t = plan.unpack_from(covered + plan.zeros, _HEADER_V2 - 1)
         # _Header(msg_id, flags, compat, mlen, seq, src, comp), its __init__'s stores inline
         header = _new(_Header)
         header.mlen = mlen
@@ -385,28 +362,24 @@ class FastDecoder:
         header.msgId = msg_id
         header.incompat_flags = flags
         header.compat_flags = compat
-        text_key = plan.text_key
-        if text_key is None:
-            template = plan.template
-        else:
-            template = plan.templates.get(text_key(t)) or plan.template_for(t)
-        msg = _new(plan.cls)
-        make(msg, t, template, header, _NO_BYTES + frame, crc)
-        return msg
+        return self._build(plan, frame, _HEADER_V2, header)
 
     def _build(
         self, plan: _Plan, frame: bytes, header_len: int, header: mavlink.MAVLink_header
     ) -> mavlink.MAVLink_message:
         """The message of a frame of known type and length, after checking its CRC."""
         crc = frame[-2] | frame[-1] << 8
-        if _CRC16(frame[1:-2] + plan.crc_extra) != crc:
+        # what the CRC covers (with crc_extra): the header after the magic, the payload
+        covered = frame[1:-2]
+        if _CRC16(covered + plan.crc_extra) != crc:
             raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {header.msgId}")
         if header.mlen >= plan.size:
             t = plan.unpack_from(frame, header_len)  # extensions unknown to the dialect: cut
-        else:  # MAVLink2 drops trailing zero bytes
-            t = plan.unpack(frame[header_len:-2].ljust(plan.size, b"\x00"))
-        buf = bytearray(frame)
-        if plan.make is None:
+        else:  # MAVLink2 drops trailing zero bytes: the payload padded with zeros, as ljust would
+            t = plan.unpack_from(covered + plan.zeros, header_len - 1)
+        buf = _NO_BYTES + frame
+        make = plan.make
+        if make is None:
             msg = _construct(plan, t)
             # what decode() sets after construction (_signed: False, as _construct sets it)
             msg._msgbuf = buf
@@ -415,11 +388,13 @@ class FastDecoder:
             msg._header = header
             return msg
         # the instance pymavlink's constructor would build, without running it per message
-        template = plan.template
-        if plan.text_key is not None:
-            template = plan.templates.get(plan.text_key(t)) or plan.template_for(t)
+        text_key = plan.text_key
+        if text_key is None:
+            template = plan.template
+        else:
+            template = plan.templates.get(text_key(t)) or plan.template_for(t)
         msg = _new(plan.cls)
-        plan.make(msg, t, template, header, buf, crc)
+        make(msg, t, template, header, buf, crc)
         return msg
 
 
