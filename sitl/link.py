@@ -562,24 +562,16 @@ class Link:
         """Encode with this link's sequence/signing and queue (through the fault injector).
 
         An Outgoing on an unsigned link without faults (every message of a plain campaign
-        run) is framed here, as frame_v2 frames it, without the calls around it."""
+        run) is queued here at once, without the fault injector's and signing's steps."""
         if self.closed:
             return
         m = self.mav
         if type(msg) is not Outgoing or m.signing.sign_outgoing or self.faults.active:
             self._send_any(msg, now)
             return
-        payload = msg.payload
-        ident, extra = msg.packer.ident
         seq = m.seq
-        covered = _HEADER.pack(len(payload), seq, m.srcSystem, m.srcComponent, ident) + payload
+        packet = frame_v2(msg, seq, m.srcSystem, m.srcComponent)
         m.seq = (seq + 1) & 0xFF
-        crc = (
-            _FAST_CRC(covered + extra, _CRC_INIT)
-            if _FAST_CRC is not None
-            else _crc16(covered + extra)
-        )
-        packet = b"\xfd" + covered + _CRC_FIELD.pack(crc)
         out = self._out
         if len(out) + len(packet) > self.tx_limit:
             self.tx_overflow += 1
