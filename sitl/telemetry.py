@@ -143,15 +143,10 @@ class Telemetry:
 
     def build(self, msgid: int) -> Outgoing | None:
         """The message for `msgid` now (None: not available, e.g. no EKF origin yet)."""
-        sim = self.sim
-        if self._ms_tick != sim.ticks:
-            self._ms_tick = sim.ticks
-            self._now_ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
-        return self.builders[msgid]()
+        return self.builders_now()[msgid]()
 
     def builders_now(self) -> dict[int, Callable[[], Outgoing | None]]:
-        """The builders, ready to be called for this tick: `build(msgid)` is
-        `builders_now()[msgid]()`."""
+        """The builders, ready to be called for this tick (time_boot_ms worked out once)."""
         sim = self.sim
         if self._ms_tick != sim.ticks:
             self._ms_tick = sim.ticks
