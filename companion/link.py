@@ -45,6 +45,7 @@ _V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
 _DECODER = FastDecoder()  # plans are per message type, shared by every link
 _ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
 _HEADER_V2 = mavlink.HEADER_LEN_V2
+_LENGTH_AT, _FLAGS_AT = 1, 2  # a frame's payload length byte; MAVLink2's incompat flags
 
 
 class LinkError(Exception):
@@ -318,15 +319,12 @@ class Link(ABC):
         i = slow_bytes = taken = foreign_fast = 0
         try:
             while i < n:
-                magic = buf[i]
-                if magic == _V2:
-                    if n - i < _HEADER_V2:
-                        break  # (not even the header: an incomplete frame)
+                if buf[i] == _V2 and n - i >= _HEADER_V2:
                     _magic, mlen, flags, compat, seq, src, comp, low, high = header_at(buf, i)
                     if not flags:  # unsigned, no other flags: decoded here (the usual case)
                         end = i + mlen + _V2_OVERHEAD
                         if end > n:
-                            break
+                            break  # an incomplete frame
                         frame = buf[i:end]
                         try:  # None for an unknown id: pymavlink's, below
                             msg = decode(frame, mlen, 0, compat, seq, src, comp, low | high << 16)
@@ -348,23 +346,10 @@ class Link(ABC):
                                 foreign_fast += 1
                                 self._foreign(msg)
                             continue
-                    else:
-                        end = i + mlen + (_V2_SIGNED_OVERHEAD if flags & _SIGNED else _V2_OVERHEAD)
-                        if end > n:
-                            break
-                        frame = buf[i:end]
-                elif magic == _V1:  # pymavlink's path
-                    if n - i < 3:
-                        break
-                    end = i + buf[i + 1] + _V1_OVERHEAD
-                    if end > n:
-                        break
-                    frame = buf[i:end]
-                else:
-                    found = _MAGIC.search(buf, i + 1)
-                    end = found.start() if found else n
-                    frame = buf[i:end]
-                for msg in mav.parse_buffer(frame) or ():
+                end = _slow_end(buf, i)
+                if end is None:
+                    break  # an incomplete frame
+                for msg in mav.parse_buffer(buf[i:end]) or ():
                     self._accept(msg)
                 slow_bytes += end - i
                 i = end
@@ -569,6 +554,25 @@ class VirtualLink(Link):
 
     def _close(self) -> None:
         self._transport.close()
+
+
+def _slow_end(buf: bytes, i: int) -> int | None:
+    """Where the bytes pymavlink's parser gets from buf[i] end: a whole frame (MAVLink1,
+    signed or flagged MAVLink2, or one the fast path gave back), or a run of junk up to the
+    next magic byte; None when the frame at `i` is not complete yet."""
+    n = len(buf)
+    magic = buf[i]
+    if magic in (_V2, _V1):
+        if n - i < _LENGTH_AT + 2:
+            return None  # not even the length and flags
+        if magic == _V2:
+            signed = buf[i + _FLAGS_AT] & _SIGNED
+            end = i + buf[i + _LENGTH_AT] + (_V2_SIGNED_OVERHEAD if signed else _V2_OVERHEAD)
+        else:
+            end = i + buf[i + _LENGTH_AT] + _V1_OVERHEAD
+        return end if end <= n else None
+    found = _MAGIC.search(buf, i + 1)
+    return found.start() if found else n
 
 
 def _lost(exc: ConnectionError) -> LinkLost:
