@@ -9,15 +9,24 @@ Printed side by side (nothing asserted: machines are noisy; medians of --repeat 
 3. The codec alone, per message: the companion's frame decode (companion.mavframe, beside
    pymavlink's decode) and the simulator's frame encode (sitl.link.frame_v2).
 4. K worker processes (multiprocessing), each doing whole runs: total and per-worker rates.
+5. With --python PATH (another interpreter with the project installed, e.g. a venv made with a
+   distribution's python3): the same run under each interpreter, in alternating subprocesses.
+   The CPython build matters: a shared-libpython build without PGO/LTO (pyenv's default) runs
+   this code about a fifth slower than Debian's python3.11 on the same machine.
 
     .venv/bin/python bench/bench_throughput.py [--mission indoor] [--repeat 3] [--workers 2]
+        [--python /path/to/other/venv/bin/python]
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing
+import platform
 import statistics
+import subprocess
+import sys
+import sysconfig
 import tempfile
 import time
 from pathlib import Path
@@ -119,6 +128,32 @@ def codec() -> None:
         print(f"   {msg.get_type():18s} {times[0]:6.2f} | {times[1]:6.2f} | {times[2]:6.2f}")
 
 
+def interpreter() -> str:
+    """What this CPython is: the figures above depend on its build as much as on the CPU."""
+    shared = "shared libpython" if sysconfig.get_config_var("Py_ENABLE_SHARED") else "static"
+    return f"CPython {platform.python_version()} ({sys.executable}; {shared})"
+
+
+def _rate_in(python: str, mission: str, seed: int) -> float:
+    """sim-s per wall-s of one run (after a warm-up run) in a fresh `python` process."""
+    out = subprocess.run(
+        [python, __file__, "--mission", mission, "--seed", str(seed), "--one-rate"],
+        check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    return float(out.split()[-1])
+
+
+def interpreters(other: str, mission: str, seed: int, rounds: int) -> None:
+    """This interpreter and `other`, one subprocess run each in turn (load drifts alike)."""
+    mine, theirs = [], []
+    for _ in range(rounds):
+        mine.append(_rate_in(sys.executable, mission, seed))
+        theirs.append(_rate_in(other, mission, seed))
+    a, b = statistics.median(mine), statistics.median(theirs)
+    print(f"== interpreters, alternating subprocesses (medians of {rounds}): this one {a:.0f} "
+          f"sim-s per wall-s; {other} {b:.0f} ({b / a:.2f}x)")  # fmt: skip
+
+
 def _worker(args: tuple[str, int]) -> tuple[float, float, int]:
     return one_run(*args)
 
@@ -145,7 +180,15 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs-per-worker", type=int, default=2)
+    p.add_argument("--python", help="another interpreter to compare (the project installed)")
+    p.add_argument("--one-rate", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.one_rate:  # a subprocess of interpreters(): a warm-up run, then the measured one
+        one_run(args.mission, args.seed)
+        sim_s, wall, _ = one_run(args.mission, args.seed)
+        print(sim_s / wall)
+        return
+    print(f"== {interpreter()}")
     rates = []
     for _ in range(args.repeat):
         sim_s, wall, updates = one_run(args.mission, args.seed)
@@ -154,6 +197,8 @@ def main() -> None:
     print(f"== one in-process run ({args.mission}, seed {args.seed}, {updates} updates, "
           f"{sim_s:.0f} sim s): median {med:.0f} sim-s per wall-s over {args.repeat} "
           f"(min {min(rates):.0f}, max {max(rates):.0f}); target 500")  # fmt: skip
+    if args.python:
+        interpreters(args.python, args.mission, args.seed, args.repeat)
     breakdown(args.mission, args.seed)
     codec()
     if args.workers > 0:
