@@ -11,8 +11,8 @@ Printed side by side (nothing asserted: machines are noisy; medians of --repeat 
 4. K worker processes (multiprocessing), each doing whole runs: total and per-worker rates.
 5. With --python PATH (another interpreter with the project installed, e.g. a venv made with a
    distribution's python3): the same run under each interpreter, in alternating subprocesses.
-   The CPython build matters: a shared-libpython build without PGO/LTO (pyenv's default) runs
-   this code about a fifth slower than Debian's python3.11 on the same machine.
+   The CPython build matters: Debian's python3.11 ran this code 1.13-1.20x as fast as a
+   shared-libpython build without PGO (pyenv's default) on the same machine (2026-12-21).
 
     .venv/bin/python bench/bench_throughput.py [--mission indoor] [--repeat 3] [--workers 2]
         [--python /path/to/other/venv/bin/python]
@@ -136,11 +136,17 @@ def interpreter() -> str:
 
 def _rate_in(python: str, mission: str, seed: int) -> float:
     """sim-s per wall-s of one run (after a warm-up run) in a fresh `python` process."""
-    out = subprocess.run(
+    done = subprocess.run(
         [python, __file__, "--mission", mission, "--seed", str(seed), "--one-rate"],
-        check=True, capture_output=True, text=True,
-    ).stdout  # fmt: skip
-    return float(out.split()[-1])
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(
+            f"--python {python}: expected an interpreter with this project installed "
+            f"(pip install -e .), but the run failed: {last}"
+        )
+    return float(done.stdout.split()[-1])
 
 
 def interpreters(other: str, mission: str, seed: int, rounds: int) -> None:
