@@ -5,8 +5,9 @@
    reads every byte — once reading raw bytes only, once also decoding them with pymavlink (what
    a companion in the same process pays).
 2. Served over TCP (`python -m sitl` subprocess) with the same scripted client over a real
-   socket: the highest speedup at which the simulator's clock never lags wall × speedup by more
-   than MAX_LAG_S and the client still receives DISTANCE_SENSOR at its requested rate.
+   socket: the highest speedup at which the simulator keeps its clock — it never had to drop
+   simulated time (lag beyond sim.max_catchup_wall_s of wall time) — and the client still
+   receives DISTANCE_SENSOR at its requested rate.
 
 Usage: python bench/bench_sitl.py [--sim-seconds 120] [--speedups 25,50,100,200]
 """
@@ -41,7 +42,6 @@ STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
 }
 SETPOINT_HZ = 4.0
-MAX_LAG_S = 0.5  # "keeps up": the simulation clock never more than this behind wall x speedup
 HEAD_STEP_S = 0.25  # one head sector every 0.25 s: a sweep every 2 s
 
 
@@ -148,13 +148,13 @@ def reference_costs() -> tuple[float, float]:
 
 
 LISTEN = re.compile(r"humaq-sitl listening tcp:\S+:(\d+)")
-STOPPED = re.compile(r"stopped at sim t=([\d.]+) s; .* worst lag ([\d.]+) s")
+STOPPED = re.compile(r"stopped at sim t=([\d.]+) s; .* worst lag ([\d.]+) s, ([\d.]+) s dropped")
 
 
-def bench_tcp(speedup: float, sim_seconds: float) -> tuple[float, float, float]:
+def bench_tcp(speedup: float, sim_seconds: float) -> tuple[float, float, float, float]:
     """Serve for `sim_seconds / speedup` wall seconds with the scripted client on a raw
     socket; returns (sim s per wall s of the server, DISTANCE_SENSOR Hz the client got on the
-    vehicle clock, the server's worst clock lag in sim s)."""
+    vehicle clock, the server's worst clock lag and the sim time it dropped, both in sim s)."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "sitl", "--listen", "tcp:127.0.0.1:0",
          "--speedup", str(speedup), "--ekf-warmup", "0"],
@@ -195,8 +195,8 @@ def bench_tcp(speedup: float, sim_seconds: float) -> tuple[float, float, float]:
     stopped = STOPPED.search(err)
     if stopped is None or first_ms is None or last_ms == first_ms:
         raise RuntimeError(f"simulator run failed at {speedup}x:\n{err}")
-    sim_t, lag = float(stopped.group(1)), float(stopped.group(2))
-    return sim_t / wall, n_dist / ((last_ms - first_ms) / 1000.0), lag
+    sim_t, lag, dropped = (float(g) for g in stopped.groups())
+    return sim_t / wall, n_dist / ((last_ms - first_ms) / 1000.0), lag, dropped
 
 
 def main() -> int:
@@ -223,12 +223,13 @@ def main() -> int:
         return 0
     best = None
     for speedup in (float(s) for s in args.speedups.split(",")):
-        achieved, dist_hz, lag = bench_tcp(speedup, args.tcp_sim_seconds)
+        achieved, dist_hz, lag, dropped = bench_tcp(speedup, args.tcp_sim_seconds)
         want_hz = STREAMS_HZ[mav.MAVLINK_MSG_ID_DISTANCE_SENSOR]
-        ok = lag < MAX_LAG_S and dist_hz >= 0.95 * want_hz
+        ok = dropped == 0.0 and dist_hz >= 0.95 * want_hz
         print(
             f"tcp speedup {speedup:6.0f}x: server {achieved:7.1f} sim s / wall s, worst clock lag "
-            f"{lag:5.2f} s, client got DISTANCE_SENSOR at {dist_hz:5.1f} Hz (vehicle clock): "
+            f"{lag:5.2f} s ({lag / speedup * 1e3:4.1f} ms wall), {dropped:5.2f} s dropped, "
+            f"client got DISTANCE_SENSOR at {dist_hz:5.1f} Hz (vehicle clock): "
             f"{'kept up' if ok else 'FELL BEHIND'}"
         )
         if not ok:

@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     st = server.stats
     print(
         f"humaq-sitl stopped at sim t={sim.time_s:.2f} s; clients {st.accepted}, "
-        f"worst lag {st.lag_max_s:.3f} s, signing rejects {sim.signing_rejected}",
+        f"worst lag {st.lag_max_s:.3f} s, {st.dropped_s:.3f} s dropped after stalls, "
+        f"signing rejects {sim.signing_rejected}",
         file=sys.stderr,
     )
     return 0

@@ -32,6 +32,8 @@ class SimSection:
     epoch_unix_s: int
     max_links: int
     tx_buffer_bytes: int
+    max_catchup_wall_s: float
+    catchup_io_every_s: float
 
 
 @dataclass(frozen=True)
@@ -220,6 +222,12 @@ def _build_section(cls: type, table: Any, where: str) -> Any:
 def _validate(cfg: SimConfig) -> None:
     if cfg.sim.tick_s <= 0:
         raise ConfigError(f"sim.tick_s: expected > 0, got {cfg.sim.tick_s}")
+    if cfg.sim.max_catchup_wall_s < 0:
+        raise ConfigError(
+            f"sim.max_catchup_wall_s: expected >= 0, got {cfg.sim.max_catchup_wall_s}"
+        )
+    if cfg.sim.catchup_io_every_s <= 0:
+        raise ConfigError(f"sim.catchup_io_every_s: expected > 0, got {cfg.sim.catchup_io_every_s}")
     if cfg.rover.frame not in ("skid", "ackermann"):
         raise ConfigError(f"rover.frame: expected 'skid' or 'ackermann', got {cfg.rover.frame!r}")
     for name in _PROBABILITIES:

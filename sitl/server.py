@@ -3,6 +3,13 @@
 One thread, one selector: the simulation clock follows the wall clock times `speedup`, each
 accepted client becomes a `Link` of the shared simulator, and sockets only carry bytes.
 Slow clients get their bytes buffered (up to sim.tx_buffer_bytes), never stall the others.
+
+Paced as ArduPilot SITL paces itself (SITL::Aircraft::sync_frame_time): a host stall is made up
+for at most sim.max_catchup_wall_s (ArduPilot's sleep-debt floor, -1e5 us), older lag is
+dropped; and while catching up the sockets are still served every sim.catchup_io_every_s of
+simulated time, as the firmware's loop keeps serving its UARTs. So a stalled simulator never
+runs seconds of vehicle time in one burst with nobody listening, which would fire GUIDED's 3 s
+timeout on a healthy companion.
 """
 
 from __future__ import annotations
@@ -17,13 +24,14 @@ from sitl.link import Link
 from sitl.simulator import Simulator
 
 _RECV_BYTES = 65536
-_MAX_CATCHUP_TICKS = 200  # per loop turn: keeps sockets served even when behind
+_MAX_WAIT_S = 0.05  # longest select(): stop() is seen this soon even with no traffic
 
 
 @dataclass
 class ServerStats:
     lag_max_s: float = 0.0  # worst lag of the sim clock behind wall × speedup (sim s)
     lag_s: float = 0.0  # the lag at the last loop turn
+    dropped_s: float = 0.0  # sim time not made up after host stalls (wall × speedup lost)
     accepted: int = 0
     refused: int = 0
 
@@ -42,6 +50,10 @@ class RealTimeClock:
 
     def wall_until(self, sim_t: float, sim_now_due: float) -> float:
         return max(0.0, (sim_t - sim_now_due) / self.speedup)
+
+    def slip(self, sim_s: float) -> None:
+        """Let `sim_s` of due simulated time go, as if the stall had not happened."""
+        self._t0 += sim_s / self.speedup
 
 
 class SitlServer:
@@ -129,20 +141,26 @@ class SitlServer:
                 link.unread(data[sent:])
 
     def serve_forever(self) -> None:
-        """Run until stop(): tick the simulation on schedule, move bytes both ways."""
-        sim = self.sim
+        """Run until stop(): the physics ticks now due (a bounded batch), then bytes both ways."""
+        sim, clock, stats = self.sim, self.clock, self.stats
+        max_lag = sim.cfg.sim.max_catchup_wall_s * clock.speedup
+        batch = max(1, round(sim.cfg.sim.catchup_io_every_s / sim.dt))
         while not self._stop:
-            due = self.clock.sim_due()
+            due = clock.sim_due()
+            lag = due - sim.time_s
+            stats.lag_s = lag
+            stats.lag_max_s = max(stats.lag_max_s, lag)
+            if lag > max_lag + sim.dt:
+                clock.slip(lag - max_lag)
+                stats.dropped_s += lag - max_lag
+                due = sim.time_s + max_lag
             n = 0
-            while sim.time_s + sim.dt <= due and n < _MAX_CATCHUP_TICKS:
+            while n < batch and sim.time_s + sim.dt <= due:
                 sim.step()
                 n += 1
-            lag = due - sim.time_s
-            self.stats.lag_s = lag
-            self.stats.lag_max_s = max(self.stats.lag_max_s, lag)
             self._flush()
-            timeout = self.clock.wall_until(sim.time_s + sim.dt, self.clock.sim_due())
-            for key, _ in self._sel.select(timeout=min(timeout, 0.05)):
+            timeout = clock.wall_until(sim.time_s + sim.dt, clock.sim_due())
+            for key, _ in self._sel.select(timeout=min(timeout, _MAX_WAIT_S)):
                 if key.fileobj is self._listener:
                     self._accept()
                 else:

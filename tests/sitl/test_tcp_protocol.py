@@ -6,6 +6,8 @@ style). Rates are counted on the vehicle clock (time_boot_ms), never the wall cl
 
 from __future__ import annotations
 
+import time
+
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from tests.sitl.helpers import (
@@ -397,3 +399,43 @@ def test_timesync_is_answered(served, client):
     c.mav.timesync_send(0, 123456789)
     ts = recv(c, "TIMESYNC", lambda m: m.ts1 == 123456789)
     assert ts.tc1 > 0  # the vehicle's clock in ns
+
+
+def test_host_stall_is_not_made_up_in_one_silent_burst(served, client):
+    """A 1 s freeze of the simulator's host (here: one physics tick that takes 1 s) leaves
+    5 s of vehicle time due at 5x. As in ArduPilot SITL, at most sim.max_catchup_wall_s of it
+    is made up, the rest is dropped, and the catch-up serves the socket as it goes: a client
+    that keeps its setpoint alive on the vehicle clock never sees GUIDED's 3 s timeout."""
+    s = served(speedup=5.0, overrides={"sim": {"ekf_warmup_s": 0.0}})
+    c = client(s.port)
+    hello(c)
+    set_mode(c, GUIDED)
+    arm(c)
+    set_interval(c, mav.MAVLINK_MSG_ID_ATTITUDE, 20)
+    tick = s.sim.step
+    stall = {"at_s": s.sim.time_s + 2.0, "done": False}
+
+    def step_with_one_stall() -> None:
+        if not stall["done"] and s.sim.time_s >= stall["at_s"]:
+            stall["done"] = True
+            time.sleep(1.0)
+        tick()
+
+    s.sim.step = step_with_one_stall  # type: ignore[method-assign]
+    yaw_speed(c, 90.0, 0.0)
+    sent_ms = start_ms = recv(c, "ATTITUDE").time_boot_ms
+    texts = []
+    while True:
+        msg = recv(c, ["ATTITUDE", "STATUSTEXT"])
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+            continue
+        if msg.time_boot_ms - sent_ms >= 250:  # the companion's 4 Hz keep-alive
+            yaw_speed(c, 90.0, 0.0)
+            sent_ms = msg.time_boot_ms
+        if msg.time_boot_ms - start_ms >= 8000:
+            break
+    assert stall["done"]
+    assert not [t for t in texts if "target not received" in t], texts
+    max_lag = s.sim.cfg.sim.max_catchup_wall_s * 5.0
+    assert s.server.stats.dropped_s >= 5.0 - max_lag - 0.5  # most of the stall was let go
