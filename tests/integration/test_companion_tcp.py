@@ -83,8 +83,8 @@ def test_indoor_run_reaches_goal_then_next_run_starts_from_its_tables(sitl_serve
     assert json.loads((run1 / "run.json").read_text())["end_reason"] == "goal"
 
     # The setpoint was kept alive on the vehicle clock the companion saw, sweeps included: no
-    # two setpoints further apart than the keep-alive period and one ATTITUDE, far inside
-    # GUIDED's 3 s. (Whether the autopilot then timed out is also up to the host: a process
+    # two setpoints further apart than the keep-alive period and two ATTITUDE periods, far
+    # inside GUIDED's 3 s. (Whether the autopilot then timed out is also up to the host: a process
     # frozen 150 ms is 3 s of vehicle time at 20x. The in-process runs, on the virtual clock,
     # assert that no "target not received" ever comes.)
     msgs = tlog_messages(run1 / "mavlink.tlog")
