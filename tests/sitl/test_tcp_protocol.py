@@ -26,6 +26,16 @@ from tests.sitl.helpers import (
 GUIDED, HOLD, MANUAL = 15, 4, 0
 
 
+def guided_armed(served, client, **serve_kw):
+    """A served simulator with its EKF ready at once, and a client that has it armed in GUIDED."""
+    s = served(overrides={"sim": {"ekf_warmup_s": 0.0}}, **serve_kw)
+    c = client(s.port)
+    hello(c)
+    set_mode(c, GUIDED)
+    arm(c)
+    return s, c
+
+
 def test_heartbeat_identity_and_base_mode_flags(served, client):
     s = served()
     c = client(s.port)
@@ -240,11 +250,7 @@ def test_set_attitude_target_ignored_outside_guided_and_drives_in_guided(served,
 
 
 def test_turn_in_place_to_quaternion_heading(served, client):
-    s = served(overrides={"sim": {"ekf_warmup_s": 0.0}})
-    c = client(s.port)
-    hello(c)
-    set_mode(c, GUIDED)
-    arm(c)
+    s, c = guided_armed(served, client)
     set_interval(c, mav.MAVLINK_MSG_ID_VFR_HUD, 10)
     x0, y0 = s.sim.body.x, s.sim.body.y
     for _ in range(40):
@@ -257,11 +263,7 @@ def test_turn_in_place_to_quaternion_heading(served, client):
 
 
 def test_guided_setpoint_timeout(served, client):
-    s = served(overrides={"sim": {"ekf_warmup_s": 0.0}})
-    c = client(s.port)
-    hello(c)
-    set_mode(c, GUIDED)
-    arm(c)
+    _, c = guided_armed(served, client)
     yaw_speed(c, 90.0, 0.2)
     recv(c, "VFR_HUD", lambda m: m.groundspeed > 0.1)
     text = statustext(c, "target not received")
@@ -273,11 +275,7 @@ def test_guided_setpoint_timeout(served, client):
 
 
 def test_set_position_target_local_ned_velocity_yaw_and_reverse(served, client):
-    s = served(overrides={"sim": {"ekf_warmup_s": 0.0}})
-    c = client(s.port)
-    hello(c)
-    set_mode(c, GUIDED)
-    arm(c)
+    s, c = guided_armed(served, client)
     set_interval(c, mav.MAVLINK_MSG_ID_ATTITUDE, 10.0)
     body = s.sim.body
     body.heading = 0.0  # face north, so reversing moves south (x decreases)
@@ -331,11 +329,7 @@ def test_gcs_on_second_link_sets_params_and_mode(served, client):
 
 
 def test_wp_speed_scales_thrust(served, client):
-    s = served(overrides={"sim": {"ekf_warmup_s": 0.0}}, params={"WP_SPEED": 1.0})
-    c = client(s.port)
-    hello(c)
-    set_mode(c, GUIDED)
-    arm(c)
+    s, c = guided_armed(served, client, params={"WP_SPEED": 1.0})
     for _ in range(10):
         yaw_speed(c, s.sim.body.heading_deg, 0.5)
         recv(c, "ATTITUDE")
@@ -406,11 +400,7 @@ def test_host_stall_is_not_made_up_in_one_silent_burst(served, client):
     5 s of vehicle time due at 5x. As in ArduPilot SITL, at most sim.max_catchup_wall_s of it
     is made up, the rest is dropped, and the catch-up serves the socket as it goes: a client
     that keeps its setpoint alive on the vehicle clock never sees GUIDED's 3 s timeout."""
-    s = served(speedup=5.0, overrides={"sim": {"ekf_warmup_s": 0.0}})
-    c = client(s.port)
-    hello(c)
-    set_mode(c, GUIDED)
-    arm(c)
+    s, c = guided_armed(served, client, speedup=5.0)
     set_interval(c, mav.MAVLINK_MSG_ID_ATTITUDE, 20)
     tick = s.sim.step
     stall = {"at_s": s.sim.time_s + 2.0, "done": False}
