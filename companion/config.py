@@ -12,6 +12,7 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, fields, is_dataclass
 from importlib import resources
 from pathlib import Path
@@ -256,7 +257,9 @@ def _overlay(base: dict[str, Any], user: dict[str, Any], source: str, prefix: st
             base[key] = value
 
 
-def _build(cls: type, table: Any, source: str, prefix: str, skip: set[str] = frozenset()) -> dict:
+def _build(
+    cls: type, table: Any, source: str, prefix: str, skip: AbstractSet[str] = frozenset()
+) -> dict:
     if not isinstance(table, dict):
         raise ConfigError(
             f"{source}: field {prefix.rstrip('.')!r}: expected a table, got {table!r}"
@@ -274,7 +277,7 @@ def _build(cls: type, table: Any, source: str, prefix: str, skip: set[str] = fro
 
 
 def _coerce(hint: Any, value: Any, source: str, name: str) -> Any:
-    if is_dataclass(hint):
+    if isinstance(hint, type) and is_dataclass(hint):
         return hint(**_build(hint, value, source, f"{name}."))
     origin = typing.get_origin(hint)
     if origin is tuple:

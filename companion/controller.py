@@ -10,7 +10,6 @@ the vehicle is left stopped in HOLD if the companion still has it.
 from __future__ import annotations
 
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -335,11 +334,8 @@ class _Run:
         if link is self._ended_link:  # once per link
             return
         self._ended_link = link
-        tb = exc.__traceback__ if exc is not None else None
-        on_send = any(
-            f.f_code is Link.send.__code__ and _msg_type(f.f_locals.get("msg")) != "HEARTBEAT"
-            for f, _ in traceback.walk_tb(tb)
-        )
+        sending = exc.sending if isinstance(exc, LinkLost) else None
+        on_send = sending is not None and sending != "HEARTBEAT"
         self._note_loss(
             {"after_messages": self.messages_consumed(), "skipped": link.queued, "on_send": on_send}
         )
@@ -399,7 +395,9 @@ class _Run:
             if not rc.resume:
                 return False
             v = self.vehicle
-            v.wait_until(lambda v=v: v.mode is not None, self.config.command.confirm_timeout_s)
+            v.wait_until(
+                lambda: self.vehicle.mode is not None, self.config.command.confirm_timeout_s
+            )
             for problem in v.request_streams():
                 self.on_event(f"warning: {problem}")
             v.wait_streams()
@@ -550,12 +548,6 @@ def run_mission(
         if record is not None:
             record.close(summary.to_json())
     return summary
-
-
-def _msg_type(msg: Any) -> str | None:
-    """A MAVLink message's type name, None for anything else."""
-    get_type = getattr(msg, "get_type", None)
-    return get_type() if callable(get_type) else None
 
 
 class _Done(Exception):

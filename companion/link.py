@@ -22,14 +22,16 @@ from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
+from mypy_extensions import mypyc_attr
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.mavframe import V2_HEADER, FastDecoder, FastEncoder
 
-MAVLinkMessage = mavlink.MAVLink_message
+# pymavlink's message base class; pymavlink is untyped, so Any to the type checker
+MAVLinkMessage: TypeAlias = mavlink.MAVLink_message
 
 # MAVLink2 signing timestamps count 10 us units since 2015-01-01 (MAVLink signing spec).
 _SIGNING_EPOCH_S = 1420070400
@@ -48,12 +50,21 @@ _HEADER_V2 = mavlink.HEADER_LEN_V2
 _LENGTH_AT, _FLAGS_AT = 1, 2  # a frame's payload length byte; MAVLink2's incompat flags
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible
 class LinkError(Exception):
     """The link cannot be opened or used (bad URL, unreachable port, bad signing key)."""
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible
 class LinkLost(LinkError):
-    """The peer went away (TCP EOF/reset, serial device gone): stop commanding."""
+    """The peer went away (TCP EOF/reset, serial device gone): stop commanding.
+
+    `sending` is the type of the message whose `Link.send` found the link gone (None when
+    a receive did): a message that was never sent is not in the tlog, and replay must know."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.sending: str | None = None  # (set by Link.send)
 
 
 class PacketSink(Protocol):
@@ -143,6 +154,7 @@ class _EncoderFile:
         self._link._write(data if type(data) is bytes else bytes(data))
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible
 class Link(ABC):
     """A MAVLink link with the companion's identity; see the module docstring."""
 
@@ -171,11 +183,15 @@ class Link(ABC):
 
     def send(self, msg: MAVLinkMessage) -> None:
         """Encode `msg` with the companion identity (signed if configured) and send it."""
-        if self._closed:
-            raise LinkLost("send on a closed link")
-        frame = _ENCODER.send_frame(self.mav, msg)  # unsigned MAVLink2: the same, faster
-        if frame is None:
-            self.mav.send(msg)
+        try:
+            if self._closed:
+                raise LinkLost("send on a closed link")
+            frame = _ENCODER.send_frame(self.mav, msg)  # unsigned MAVLink2: the same, faster
+            if frame is None:
+                self.mav.send(msg)
+        except LinkLost as exc:
+            exc.sending = msg.get_type()
+            raise
         self.counters.sent += 1
         if self.recorder is not None:
             # (the encoder's frame is the bytes of the message's _msgbuf)
@@ -422,7 +438,8 @@ def _accept_unsigned(_mav: Any, _msg_id: int) -> bool:
 class TcpLink(Link):
     """A TCP client (SITL's port 5760, a MAVLink router). EOF or reset raises LinkLost."""
 
-    def __init__(self, host: str, port: int, *, connect_timeout_s: float = 5.0, **kw: Any):
+    # connect_timeout_s has no default: mypyc cannot compile a defaulted parameter before **kw
+    def __init__(self, host: str, port: int, connect_timeout_s: float, **kw: Any) -> None:
         try:
             self._sock = socket.create_connection((host, port), timeout=connect_timeout_s)
         except OSError as exc:

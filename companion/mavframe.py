@@ -102,7 +102,8 @@ class _Plan:
         text = [i for i, v in enumerate(self.args) if isinstance(v, bytes)]
         # where the string fields sit in the unpacked tuple (their templates: see template_for)
         self.text_tips = tuple(picks[i][0] for i in text)
-        self.text_key = operator.itemgetter(*self.text_tips) if text else None
+        # (Any: called only on types with strings, where it is set)
+        self.text_key: Any = operator.itemgetter(*self.text_tips) if text else None
         self.templates: dict[Any, dict[str, Any]] = {}  # by string value(s)
         self.template = _template(cls, self.names, self.args, text)
         # the instance's attributes from the unpacked tuple (see _state_maker)

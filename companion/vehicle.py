@@ -310,10 +310,12 @@ class Vehicle:
             self.pump()
         end = self.time_s + duration_s
         rebases = self.clock_rebases  # a re-based clock says nothing of the time left: stop
-        self.wait_until(
-            lambda: self.time_s >= end or self.clock_rebases != rebases,
-            duration_s + self._keepalive_period,
-        )
+
+        def done() -> bool:  # (the clock, once set, is never None again)
+            now = self.time_s
+            return (now is not None and now >= end) or self.clock_rebases != rebases
+
+        self.wait_until(done, duration_s + self._keepalive_period)
 
     # -- message handlers -------------------------------------------------------------------
 

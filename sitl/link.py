@@ -15,7 +15,7 @@ import random
 import re
 import struct
 from collections.abc import Iterable, Sequence
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -49,6 +49,8 @@ _CRC_FIELD = struct.Struct("<H")
 
 
 _CRC_INIT = 0xFFFF
+# pymavlink's generated MAVLink_*_message classes: untyped, so Any to the type checker
+MessageClass: TypeAlias = Any
 
 
 def _crc16(data: bytes) -> int:
@@ -61,7 +63,7 @@ def _trim(payload: bytes) -> bytes:
     return payload.rstrip(b"\x00") or payload[:1]
 
 
-def _ident(cls: type) -> tuple[bytes, bytes]:
+def _ident(cls: MessageClass) -> tuple[bytes, bytes]:
     """A message type's id (3 bytes, little-endian) and CRC extra byte: fixed per type."""
     msgid = cls.id
     return bytes((msgid & 0xFF, msgid >> 8 & 0xFF, msgid >> 16)), bytes((cls.crc_extra,))
@@ -74,7 +76,7 @@ class _PayloadSpec:
 
     __slots__ = ("arrays", "get", "ident", "pack")
 
-    def __init__(self, cls: type) -> None:
+    def __init__(self, cls: MessageClass) -> None:
         types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
         names = []
         arrays = []
@@ -87,17 +89,19 @@ class _PayloadSpec:
                 names.append(name)
                 if length:
                     arrays.append(i)
-        get = operator.attrgetter(*names)
+        # (Any: one name gives the value itself, not a tuple; typed as a tuple, compiled
+        # code would refuse it)
+        get: Any = operator.attrgetter(*names)
         self.get = get if len(names) > 1 else (lambda m: (get(m),))
         self.arrays = frozenset(arrays)
         self.pack = cls.unpacker.pack
         self.ident = _ident(cls)
 
 
-_PAYLOAD_SPECS: dict[type, _PayloadSpec] = {}
+_PAYLOAD_SPECS: dict[MessageClass, _PayloadSpec] = {}
 
 
-def _payload_spec(cls: type) -> _PayloadSpec:
+def _payload_spec(cls: MessageClass) -> _PayloadSpec:
     spec = _PAYLOAD_SPECS.get(cls)
     if spec is None:
         spec = _PAYLOAD_SPECS[cls] = _PayloadSpec(cls)
@@ -123,11 +127,11 @@ def payload_of(msg: mav.MAVLink_message | Outgoing) -> bytes:
     cached = msg.__dict__.get("_sitl_payload")
     if cached is None:
         spec = _PAYLOAD_SPECS.get(type(msg)) or _payload_spec(type(msg))
-        values = spec.get(msg)
+        values: Sequence[Any] = spec.get(msg)
         if spec.arrays:
             values = _flatten(values, spec.arrays)
         cached = _trim(spec.pack(*values))
-        msg._sitl_payload = cached  # type: ignore[attr-defined]
+        msg._sitl_payload = cached  # type: ignore[union-attr]
     return cached
 
 
@@ -139,7 +143,7 @@ class _Layout:
 
     __slots__ = ("arrays", "order", "pack")
 
-    def __init__(self, cls: type, count: int) -> None:
+    def __init__(self, cls: MessageClass, count: int) -> None:
         position = {name: i for i, name in enumerate(cls.fieldnames)}
         wire = cls.ordered_fieldnames[:count]
         order = [position[name] for name in wire]
@@ -147,7 +151,7 @@ class _Layout:
             raise TypeError(
                 f"{cls.__name__}: its first {count} fields are not its first on the wire"
             )
-        getter = operator.itemgetter(*order)
+        getter: Any = operator.itemgetter(*order)  # (one index: the item, see above)
         self.order = getter if len(order) > 1 else (lambda args: (getter(args),))
         types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
         lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
@@ -193,7 +197,7 @@ class Packer:
         "ident",
     )
 
-    def __init__(self, cls: type) -> None:
+    def __init__(self, cls: MessageClass) -> None:
         self.cls = cls
         params = list(inspect.signature(cls.__init__).parameters.values())[1:]
         if [p.name for p in params] != list(cls.fieldnames):
@@ -240,7 +244,7 @@ class Packer:
         return args, self._full.payload(args)
 
 
-def _zero(cls: type, field: str) -> Any:
+def _zero(cls: MessageClass, field: str) -> Any:
     """A field's all-zero value: NUL text, a list of zeros for an array, else 0."""
     kind = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))[field]
     length = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))[field]
@@ -290,7 +294,7 @@ class _DecodePlan:
 
     __slots__ = ("cls", "extra", "pick", "size", "texts", "unpack")
 
-    def __init__(self, cls: type) -> None:
+    def __init__(self, cls: MessageClass) -> None:
         self.cls = cls
         self.extra = bytes((cls.crc_extra,))
         self.size = cls.unpacker.size
@@ -323,8 +327,8 @@ class _DecodePlan:
 def _picker(picks: Sequence[int | slice]) -> Any:
     """Constructor arguments from the wire tuple: one C call for the scalars (an array
     field's first element stands in for it), then each array field as its list."""
-    tips = [p if type(p) is int else p.start for p in picks]
-    get = operator.itemgetter(*tips) if len(tips) > 1 else (lambda t: (t[tips[0]],))
+    tips = [p if isinstance(p, int) else p.start for p in picks]
+    get: Any = operator.itemgetter(*tips) if len(tips) > 1 else (lambda t: (t[tips[0]],))
     arrays = [(i, p) for i, p in enumerate(picks) if type(p) is slice]
     if not arrays:
         return get

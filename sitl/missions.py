@@ -170,7 +170,8 @@ def _obstacle(r: _Reader, raw: Any, field: str) -> Obstacle:
         transparent = raw.get("transparent", False)
         if not isinstance(transparent, bool):
             raise r.fail(f"{field}.transparent", "true or false", transparent)
-        return Wall(*(r.number(raw, k, field) for k in ("x1", "y1", "x2", "y2")), transparent)
+        x1, y1, x2, y2 = (r.number(raw, k, field) for k in ("x1", "y1", "x2", "y2"))
+        return Wall(x1, y1, x2, y2, transparent)
     raise r.fail(f"{field}.kind", "'circle', 'box' or 'wall'", kind)
 
 

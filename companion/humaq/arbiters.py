@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -349,7 +349,8 @@ class SumQArbiter(_JointArbiter):
         self._pending = None
 
     def _choose(self, agents: dict[str, Agent], percepts: Percepts, ctx: Context) -> Selection:
-        total = sum(agents[n].table.values[agents[n].state(percepts)] for n in AGENT_NAMES)
+        rows = (agents[n].table.values[agents[n].state(percepts)] for n in AGENT_NAMES)
+        total = cast(np.ndarray, sum(rows))  # (sum's type says it may be the int 0)
         allowed = self.allowed(agents, percepts, ctx)
         return select_action(total, ctx.config.exploration, ctx.runs_completed, ctx.rng, allowed)
 

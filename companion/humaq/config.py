@@ -242,7 +242,7 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
         if f.name not in data:
             raise HumaqConfigError(f"{path}: missing (expected {_describe(hints[f.name])})")
         hint = hints[f.name]
-        if is_dataclass(hint):
+        if isinstance(hint, type) and is_dataclass(hint):
             if not isinstance(data[f.name], dict):
                 raise HumaqConfigError(f"{path}: expected a table, got {data[f.name]!r}")
             values[f.name] = _build(hint, data[f.name], path)

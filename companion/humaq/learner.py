@@ -205,6 +205,7 @@ class HuMAQ:
             sorted(AGENT_NAMES),
             sorted(agents) if isinstance(agents, dict) else agents,
         )
+        assert isinstance(agents, dict)  # (_expect raised otherwise)
         tables = {}
         for name in AGENT_NAMES:
             expected = (AGENT_TYPES[name].n_states, widths[name])
@@ -224,7 +225,7 @@ class HuMAQ:
         for key in ("runs_completed", "updates_total"):
             value = state.get(key)
             _expect(
-                isinstance(value, int | np.integer) and value >= 0,
+                isinstance(value, int | np.integer) and bool(value >= 0),
                 key,
                 "an integer >= 0",
                 value,
@@ -278,7 +279,11 @@ class HuMAQ:
             "percepts": percepts.to_json(),
             "states": percepts.to_json()["states"],
             "actions": None if arbitration is None else arbitration.to_json(),
-            "speed_rpm": self.config.speed.rpm(arbitration.speed_level) if moving else None,
+            "speed_rpm": (
+                self.config.speed.rpm(arbitration.speed_level)
+                if moving and arbitration is not None
+                else None
+            ),
             "exploration": {"strategy": exploration.strategy, **explore},
         }
 

@@ -85,7 +85,8 @@ def save_state(
         _atomic_write(backup_path(path), lambda f: _copy_into(path, f))
     members = {name: np.ascontiguousarray(a) for name, a in arrays.items()}
     members[HEADER_MEMBER] = np.array(json.dumps(header, sort_keys=True))
-    _atomic_write(path, lambda f: np.savez(f, **members))
+    # (numpy's stub types **kwds as savez's bool allow_pickle)
+    _atomic_write(path, lambda f: np.savez(f, **members))  # type: ignore[arg-type]
 
 
 def load_state(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, Any]]:

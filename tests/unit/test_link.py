@@ -110,9 +110,10 @@ def test_peer_closing_raises_link_lost(tcp_peer):
     with open_link(peer.url) as link:
         peer.wait_client()
         peer.drop_client()
-        with pytest.raises(LinkLost, match="closed"):
+        with pytest.raises(LinkLost, match="closed") as lost:
             for _ in range(100):
                 link.recv(0.05)
+    assert lost.value.sending is None  # found by a receive: nothing was being sent
 
 
 def test_unreachable_and_malformed_urls_say_what_was_expected():
@@ -205,8 +206,11 @@ class LoopTransport:
         self.written = b""
         self.waits = 0
         self.closed = False
+        self.fail_writes = False  # a peer that reset the connection
 
     def write(self, data: bytes) -> None:
+        if self.fail_writes:
+            raise ConnectionResetError("connection reset by peer")
         self.written += data
 
     def read(self) -> bytes:
@@ -235,5 +239,16 @@ def test_virtual_link_waits_on_the_transport():
     assert mavlink.MAVLink(None).parse_buffer(transport.written)[0].get_srcComponent() == 191
     link.close()
     assert transport.closed
-    with pytest.raises(LinkLost):
+    with pytest.raises(LinkLost) as lost:
         link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
+    assert lost.value.sending == "HEARTBEAT"  # the send that found it gone (not in the tlog)
+
+
+def test_a_send_on_a_dead_transport_names_its_message():
+    """Replay must fail the same send (run.json's link_losses `on_send`): the loss says which."""
+    transport = LoopTransport([])
+    link = VirtualLink(transport)
+    transport.fail_writes = True
+    with pytest.raises(LinkLost) as lost:
+        link.send(link.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert lost.value.sending == "COMMAND_LONG"
