@@ -9,18 +9,26 @@ Printed side by side (nothing asserted: machines are noisy; medians of --repeat 
 3. The codec alone, per message: the companion's frame decode (companion.mavframe, beside
    pymavlink's decode) and the simulator's frame encode (sitl.link.frame_v2).
 4. K worker processes (multiprocessing), each doing whole runs: total and per-worker rates.
-5. With --python PATH (another interpreter with the project installed, e.g. a venv made with a
-   distribution's python3): the same run under each interpreter, in alternating subprocesses.
-   The CPython build matters: Debian's python3.11 ran this code 1.13-1.20x as fast as a
+5. With --python PATH (another install of the project: the compiled build in its own venv,
+   or a venv made with another CPython): the same run under each, in alternating subprocesses.
+   The CPython build matters too: Debian's python3.11 ran this code 1.13-1.20x as fast as a
    shared-libpython build without PGO (pyenv's default) on the same machine (2026-12-21).
+
+The first line says which build runs: plain Python, or the compiled one (setup.py,
+HUMAQ_COMPILE=1), whose native methods the timers of 2. cannot wrap (that part is skipped).
 
     .venv/bin/python bench/bench_throughput.py [--mission indoor] [--repeat 3] [--workers 2]
         [--python /path/to/other/venv/bin/python]
+
+    # the compiled build beside this tree's plain Python:
+    python3 -m venv /tmp/humaq-compiled && HUMAQ_COMPILE=1 /tmp/humaq-compiled/bin/pip install .
+    .venv/bin/python bench/bench_throughput.py --python /tmp/humaq-compiled/bin/python
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.machinery
 import multiprocessing
 import platform
 import statistics
@@ -128,10 +136,18 @@ def codec() -> None:
         print(f"   {msg.get_type():18s} {times[0]:6.2f} | {times[1]:6.2f} | {times[2]:6.2f}")
 
 
+def compiled_modules() -> list[str]:
+    """The hot-path modules this process runs compiled (setup.py's build), by name."""
+    mods = (ssim, clink)  # one of each package: the build compiles both or neither
+    ext = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    return [m.__name__ for m in mods if (m.__file__ or "").endswith(ext)]
+
+
 def interpreter() -> str:
     """What this CPython is: the figures above depend on its build as much as on the CPU."""
     shared = "shared libpython" if sysconfig.get_config_var("Py_ENABLE_SHARED") else "static"
-    return f"CPython {platform.python_version()} ({sys.executable}; {shared})"
+    build = "compiled build (mypyc)" if compiled_modules() else "plain Python"
+    return f"CPython {platform.python_version()} ({sys.executable}; {shared}); {build}"
 
 
 def _rate_in(python: str, mission: str, seed: int) -> float:
@@ -156,7 +172,7 @@ def interpreters(other: str, mission: str, seed: int, rounds: int) -> None:
         mine.append(_rate_in(sys.executable, mission, seed))
         theirs.append(_rate_in(other, mission, seed))
     a, b = statistics.median(mine), statistics.median(theirs)
-    print(f"== interpreters, alternating subprocesses (medians of {rounds}): this one {a:.0f} "
+    print(f"== installs, alternating subprocesses (medians of {rounds}): this one {a:.0f} "
           f"sim-s per wall-s; {other} {b:.0f} ({b / a:.2f}x)")  # fmt: skip
 
 
@@ -186,7 +202,9 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs-per-worker", type=int, default=2)
-    p.add_argument("--python", help="another interpreter to compare (the project installed)")
+    p.add_argument(
+        "--python", help="another install's interpreter to compare (e.g. the compiled build)"
+    )
     p.add_argument("--one-rate", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.one_rate:  # a subprocess of interpreters(): a warm-up run, then the measured one
@@ -205,7 +223,10 @@ def main() -> None:
           f"(min {min(rates):.0f}, max {max(rates):.0f}); target 500")  # fmt: skip
     if args.python:
         interpreters(args.python, args.mission, args.seed, args.repeat)
-    breakdown(args.mission, args.seed)
+    if compiled_modules():
+        print("== breakdown: skipped (native methods of the compiled build bypass the timers)")
+    else:
+        breakdown(args.mission, args.seed)
     codec()
     if args.workers > 0:
         one_total, _ = workers(args.mission, args.seed, 1, args.runs_per_worker)

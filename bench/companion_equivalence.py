@@ -12,7 +12,10 @@ checks deterministic without switching them off, so both trees send the same hea
 The tlog's 8-byte timestamps are wall time too: the packets and their order are compared,
 not the stamps.
 
-    .venv/bin/python bench/companion_equivalence.py [--base /tmp/base]
+    .venv/bin/python bench/companion_equivalence.py [--base /tmp/base] [--case indoor:1 ...]
+
+It also checks the compiled build (setup.py) against this tree's plain Python: --base is then a
+copy of the tree built in place (tests/integration/test_compiled_build.py does exactly that).
 
 Exit status 0 when every run is identical, 1 otherwise (the differences are printed).
 """
@@ -43,14 +46,21 @@ def _case_dir(out: Path, mission: str, seed: int) -> Path:
     return out / f"{mission}_{seed}"
 
 
-def run_cases(out: Path) -> None:
+def _parse_case(text: str) -> tuple[str, int]:
+    mission, _, seed = text.rpartition(":")
+    if not mission or not seed.isdigit():
+        raise SystemExit(f"--case {text!r}: expected MISSION:SEED, e.g. indoor:1")
+    return mission, int(seed)
+
+
+def run_cases(out: Path, cases: list[tuple[str, int]]) -> None:
     """Worker side: every case's run directory under `out`."""
     import mission.runner as runner
     from mission.campaign import load_settings
     from mission.methods import build_policy
 
     settings = load_settings()
-    for mission, seed in CASES:
+    for mission, seed in cases:
         policy = build_policy("humaq", settings["methods"]["humaq"], seed)
         case = _case_dir(out, mission, seed)
         result = runner.run_once(
@@ -143,9 +153,10 @@ def compare_case(old: Path, new: Path) -> list[str]:
     return diffs
 
 
-def _run_tree(pythonpath: str, out: Path) -> None:
+def _run_tree(pythonpath: str, out: Path, cases: list[tuple[str, int]]) -> None:
     env = {**os.environ, "PYTHONPATH": pythonpath}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", str(out)]
+    cmd += [f"--case={m}:{s}" for m, s in cases]
     subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), check=True)
 
 
@@ -156,27 +167,34 @@ def main() -> int:
     p.add_argument(
         "--keep-base", metavar="DIR", help="keep the other tree's runs in DIR and reuse them"
     )
+    p.add_argument(
+        "--case",
+        action="append",
+        metavar="MISSION:SEED",
+        help="compare only these runs (repeatable; default: all of CASES)",
+    )
     p.add_argument("--worker", metavar="OUT", help=argparse.SUPPRESS)
     args = p.parse_args()
+    cases = [_parse_case(c) for c in args.case] if args.case else list(CASES)
     if args.worker:
-        run_cases(Path(args.worker))
+        run_cases(Path(args.worker), cases)
         return 0
     here = args.new or str(Path(__file__).resolve().parents[1])
     with tempfile.TemporaryDirectory() as tmp:
         new = Path(tmp) / "new"
         old = Path(args.keep_base) if args.keep_base else Path(tmp) / "old"
         if not (old / "done").exists():
-            _run_tree(args.base, old)
+            _run_tree(args.base, old, cases)
             (old / "done").write_text(args.base)
-        _run_tree(here, new)
+        _run_tree(here, new, cases)
         failed = 0
-        for mission, seed in CASES:
+        for mission, seed in cases:
             diffs = compare_case(_case_dir(old, mission, seed), _case_dir(new, mission, seed))
             packets = len(tlog_packets(_case_dir(new, mission, seed) / "r" / "mavlink.tlog"))
             verdict = "identical" if not diffs else "DIFFERENT: " + "; ".join(diffs)
             print(f"{mission} seed {seed} ({packets} tlog packets): {verdict}")
             failed += bool(diffs)
-    print("all runs identical" if not failed else f"{failed} of {len(CASES)} runs differ")
+    print("all runs identical" if not failed else f"{failed} of {len(cases)} runs differ")
     return 1 if failed else 0
 
 
