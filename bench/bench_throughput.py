@@ -136,17 +136,16 @@ def codec() -> None:
         print(f"   {msg.get_type():18s} {times[0]:6.2f} | {times[1]:6.2f} | {times[2]:6.2f}")
 
 
-def compiled_modules() -> list[str]:
-    """The hot-path modules this process runs compiled (setup.py's build), by name."""
-    mods = (ssim, clink)  # one of each package: the build compiles both or neither
-    ext = tuple(importlib.machinery.EXTENSION_SUFFIXES)
-    return [m.__name__ for m in mods if (m.__file__ or "").endswith(ext)]
+def compiled() -> bool:
+    """Whether this process runs the compiled build (setup.py): it compiles the simulator and
+    the companion's link together, so one module tells."""
+    return (ssim.__file__ or "").endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES))
 
 
 def interpreter() -> str:
     """What this CPython is: the figures above depend on its build as much as on the CPU."""
     shared = "shared libpython" if sysconfig.get_config_var("Py_ENABLE_SHARED") else "static"
-    build = "compiled build (mypyc)" if compiled_modules() else "plain Python"
+    build = "compiled build (mypyc)" if compiled() else "plain Python"
     return f"CPython {platform.python_version()} ({sys.executable}; {shared}); {build}"
 
 
@@ -160,7 +159,8 @@ def _rate_in(python: str, mission: str, seed: int) -> float:
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise SystemExit(
             f"--python {python}: expected an interpreter with this project installed "
-            f"(pip install -e .), but the run failed: {last}"
+            f"(pip install -e ., or pip install . for the compiled build), but the run "
+            f"failed: {last}"
         )
     return float(done.stdout.split()[-1])
 
@@ -223,7 +223,7 @@ def main() -> None:
           f"(min {min(rates):.0f}, max {max(rates):.0f}); target 500")  # fmt: skip
     if args.python:
         interpreters(args.python, args.mission, args.seed, args.repeat)
-    if compiled_modules():
+    if compiled():
         print("== breakdown: skipped (native methods of the compiled build bypass the timers)")
     else:
         breakdown(args.mission, args.seed)

@@ -311,8 +311,8 @@ class Vehicle:
         end = self.time_s + duration_s
         rebases = self.clock_rebases  # a re-based clock says nothing of the time left: stop
 
-        def done() -> bool:  # (the clock, once set, is never None again)
-            now = self.time_s
+        def done() -> bool:
+            now = self.time_s  # never None again once set; the test is for the type checker
             return (now is not None and now >= end) or self.clock_rebases != rebases
 
         self.wait_until(done, duration_s + self._keepalive_period)
