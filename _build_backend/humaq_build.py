@@ -20,12 +20,10 @@ COMPILE_REQUIRES = ["mypy>=2.5,<3"]  # mypyc ships with mypy
 COMPILED = [
     "sitl/simulator.py", "sitl/vehicle.py", "sitl/autopilot.py", "sitl/world.py",
     "sitl/sensors.py", "sitl/telemetry.py", "sitl/link.py", "sitl/protocol.py",
-    "sitl/virtual.py",
+    "sitl/virtual.py", "sitl/params.py",
     "companion/link.py", "companion/mavframe.py", "companion/tlog.py",
-    "companion/vehicle.py", "companion/sensors.py",
+    "companion/vehicle.py", "companion/sensors.py", "companion/controller.py",
 ]  # fmt: skip
-# Not companion/controller.py: once per update, not per tick, and mypyc types an `except E as
-# exc` variable by its first clause (a later `except F as exc` then raises TypeError)
 
 
 def compiling() -> bool:

@@ -38,6 +38,7 @@ import sysconfig
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -142,9 +143,19 @@ def compiled() -> bool:
     return (ssim.__file__ or "").endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES))
 
 
+def _libpython_loaded() -> bool:
+    """Whether this process runs its interpreter from a shared libpython. Debian's python3.11
+    says Py_ENABLE_SHARED (it ships the library too) but links the interpreter in, so the
+    mapped files tell, where Linux shows them."""
+    maps = Path("/proc/self/maps")
+    if maps.exists():
+        return "/libpython" in maps.read_text()
+    return bool(sysconfig.get_config_var("Py_ENABLE_SHARED"))
+
+
 def interpreter() -> str:
     """What this CPython is: the figures above depend on its build as much as on the CPU."""
-    shared = "shared libpython" if sysconfig.get_config_var("Py_ENABLE_SHARED") else "static"
+    shared = "shared libpython" if _libpython_loaded() else "libpython linked in"
     build = "compiled build (mypyc)" if compiled() else "plain Python"
     return f"CPython {platform.python_version()} ({sys.executable}; {shared}); {build}"
 
@@ -165,34 +176,64 @@ def _rate_in(python: str, mission: str, seed: int) -> float:
     return float(done.stdout.split()[-1])
 
 
-def interpreters(other: str, mission: str, seed: int, rounds: int) -> None:
-    """This interpreter and `other`, one subprocess run each in turn (load drifts alike)."""
-    mine, theirs = [], []
+def interpreters(others: list[str], mission: str, seed: int, rounds: int) -> None:
+    """This interpreter and `others`, one subprocess run each in turn (load drifts alike)."""
+    pythons = [sys.executable, *others]
+    rates: dict[str, list[float]] = {python: [] for python in pythons}
     for _ in range(rounds):
-        mine.append(_rate_in(sys.executable, mission, seed))
-        theirs.append(_rate_in(other, mission, seed))
-    a, b = statistics.median(mine), statistics.median(theirs)
-    print(f"== installs, alternating subprocesses (medians of {rounds}): this one {a:.0f} "
-          f"sim-s per wall-s; {other} {b:.0f} ({b / a:.2f}x)")  # fmt: skip
+        for python in pythons:
+            rates[python].append(_rate_in(python, mission, seed))
+    base = statistics.median(rates[sys.executable])
+    print(f"== installs, alternating subprocesses (medians of {rounds}; target 500):")
+    for python in pythons:
+        med = statistics.median(rates[python])
+        label = "this one" if python == sys.executable else python
+        print(f"   {med:5.0f} sim-s per wall-s ({med / base:.2f}x this one; min "
+              f"{min(rates[python]):.0f}, max {max(rates[python]):.0f})  {label}: "
+              f"{_describe(python)}")  # fmt: skip
+
+
+def _describe(python: str) -> str:
+    """`interpreter()` as `python` reports it."""
+    done = subprocess.run([python, __file__, "--describe"], capture_output=True, text=True)
+    return done.stdout.strip() or "(did not say)"
 
 
 def _worker(args: tuple[str, int]) -> tuple[float, float, int]:
     return one_run(*args)
 
 
-def workers(mission: str, seed: int, k: int, runs_per_worker: int) -> tuple[float, float]:
-    """(total sim-s per wall-s, per-worker sim-s per wall-s) with k processes, every job
-    the same run (same seed: equal lengths, so the pool is never waiting on one long run)."""
-    jobs = [(mission, seed)] * (k * runs_per_worker)
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(k) as pool:
-        pool.map(_worker, [(mission, seed)] * k)  # warm up imports in every worker
-        t = time.perf_counter()
-        results = pool.map(_worker, jobs, chunksize=1)
-        wall = time.perf_counter() - t
+def _timed_map(pool: Any, jobs: list[tuple[str, int]]) -> tuple[float, float]:
+    """(total sim-s per wall-s, per-worker sim-s per wall-s) of `jobs` on `pool`."""
+    t = time.perf_counter()
+    results = pool.map(_worker, jobs, chunksize=1)
+    wall = time.perf_counter() - t
     sim = sum(r[0] for r in results)
     busy = sum(r[1] for r in results)
     return sim / wall, sim / busy
+
+
+def workers(
+    mission: str, seed: int, k: int, runs_per_worker: int, rounds: int
+) -> tuple[float, float, float, float]:
+    """Medians over `rounds` of (1-worker total, k-worker total, k-worker per-worker,
+    k-worker total / 1-worker total of the same round) in sim-s per wall-s. The two pools
+    take turns, so a change in the machine's load falls on both alike; every job is the
+    same run (same seed: equal lengths, so the pool is never waiting on one long run)."""
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(1) as one, ctx.Pool(k) as many:
+        one.map(_worker, [(mission, seed)])  # warm up imports in every worker
+        many.map(_worker, [(mission, seed)] * k)
+        singles, totals, each, ratios = [], [], [], []
+        for _ in range(rounds):
+            single, _ = _timed_map(one, [(mission, seed)] * runs_per_worker)
+            total, per = _timed_map(many, [(mission, seed)] * (k * runs_per_worker))
+            singles.append(single)
+            totals.append(total)
+            each.append(per)
+            ratios.append(total / single)
+    med = statistics.median
+    return med(singles), med(totals), med(each), med(ratios)
 
 
 def main() -> None:
@@ -201,12 +242,17 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--runs-per-worker", type=int, default=2)
+    p.add_argument("--runs-per-worker", type=int, default=3)
     p.add_argument(
-        "--python", help="another install's interpreter to compare (e.g. the compiled build)"
-    )
+        "--python", action="append", default=[],
+        help="another install's interpreter to compare (e.g. the compiled build); repeatable",
+    )  # fmt: skip
     p.add_argument("--one-rate", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--describe", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.describe:  # a subprocess of interpreters(): which CPython and build it is
+        print(interpreter())
+        return
     if args.one_rate:  # a subprocess of interpreters(): a warm-up run, then the measured one
         one_run(args.mission, args.seed)
         sim_s, wall, _ = one_run(args.mission, args.seed)
@@ -229,12 +275,14 @@ def main() -> None:
         breakdown(args.mission, args.seed)
     codec()
     if args.workers > 0:
-        one_total, _ = workers(args.mission, args.seed, 1, args.runs_per_worker)
-        k_total, k_each = workers(args.mission, args.seed, args.workers, args.runs_per_worker)
-        print(f"== worker processes ({args.runs_per_worker} runs each of seed {args.seed}): "
-              f"1 worker {one_total:.0f} sim-s/wall-s; {args.workers} workers {k_total:.0f} "
-              f"in total ({k_total / one_total:.2f}x one; target 1.7x), {k_each:.0f} per "
-              f"worker while running")  # fmt: skip
+        one_total, k_total, k_each, ratio = workers(
+            args.mission, args.seed, args.workers, args.runs_per_worker, args.repeat
+        )
+        print(f"== worker processes, 1 and {args.workers} in turn ({args.runs_per_worker} runs "
+              f"of seed {args.seed} per worker, medians of {args.repeat}): 1 worker "
+              f"{one_total:.0f} sim-s/wall-s; {args.workers} workers {k_total:.0f} in total, "
+              f"{k_each:.0f} per worker while running; {args.workers} workers / 1: "
+              f"{ratio:.2f}x (target 1.7x)")  # fmt: skip
 
 
 if __name__ == "__main__":

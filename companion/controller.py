@@ -364,6 +364,7 @@ class _Run:
     def reconnect(self) -> bool:
         """After link loss: backoff, reopen, and resume only if the vehicle is still ours."""
         rc = self.config.link.reconnect
+        exc: Exception  # the clauses below bind different types (compiled code needs one)
         if not rc.enabled or self.link_factory is None:
             return False
         delay = rc.backoff_initial_s
@@ -474,6 +475,7 @@ def run_mission(
         wall_sleep=wall_sleep,
     )
     reason, detail = ERROR, ""
+    exc: BaseException  # the clauses below bind different types (compiled code needs one)
     try:
         try:
             run.start()
