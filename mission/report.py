@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import statistics
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -213,6 +214,38 @@ def _targets_section(checks: Sequence[TargetCheck]) -> list[str]:
     return [*lines, ""]
 
 
+def _throughput_section(results: Sequence[RunResult], per_worker_target: float) -> list[str]:
+    """How fast the runs went: each run's simulated time over the wall time its worker
+    spent on it. The rate depends on the machine, its load and the build (plain Python or
+    the compiled build, and the CPython): bench/bench_throughput.py compares those."""
+    lines = ["## Throughput", ""]
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for r in results:
+        groups.setdefault((r.mission, r.method), []).append(r)
+    rows = []
+    for (mission, method), runs in sorted(groups.items()):
+        rates = [r.sim_time_s / r.wall_s for r in runs if r.wall_s > 0]
+        if not rates:
+            continue
+        sim, wall = sum(r.sim_time_s for r in runs), sum(r.wall_s for r in runs)
+        rows.append(
+            [mission, method, str(len(runs)), f"{sim:.0f}", f"{wall:.1f}",
+             f"{statistics.median(rates):.0f}", f"{min(rates):.0f}", f"{max(rates):.0f}"]
+        )  # fmt: skip
+    if not rows:
+        return [*lines, "- no run has a wall time on record.", ""]
+    header = ["mission", "method", "runs", "simulated s", "wall s (in workers)",
+              "sim-s per wall-s, median", "min", "max"]  # fmt: skip
+    return [
+        *lines,
+        f"Each run's simulated time over its worker's wall time for it (target: "
+        f"{per_worker_target:g} per worker). The rate depends on the machine, its load and "
+        "the build: `bench/bench_throughput.py` compares builds side by side.",
+        "",
+        *_md_table(header, rows),
+    ]
+
+
 def _shortfalls(cells: Sequence[Cell], checks: Sequence[TargetCheck] = ()) -> list[str]:
     """Plain statements of where a method or environment does not show learning."""
     notes = [f"- target not met — {c.name}: {c.detail}." for c in checks if c.met is False]
@@ -250,6 +283,7 @@ def render_report(
     settings_lines: Sequence[str],
     plots: Sequence[Path],
     out_dir: Path,
+    throughput_lines: Sequence[str] = (),
 ) -> str:
     """The whole report.md text."""
     lines = ["# HuMAQ campaign report", ""]
@@ -264,6 +298,7 @@ def render_report(
     lines += _q_section(cells)
     lines += _convergence_section(cells)
     lines += _shortfalls(cells, checks)
+    lines += throughput_lines
     lines += ["## Settings", "", *settings_lines, ""]
     if plots:
         lines += ["## Plots", ""]
@@ -324,7 +359,10 @@ def build_report(
     checks = check_learning_targets(cells, settings["targets"])
     write_csvs(cells, out_dir)
     figures = all_plots(cells, out_dir) if plots else []
-    text = render_report(cells, checks, _settings_lines(out_dir), figures, out_dir)
+    throughput = _throughput_section(
+        results, float(settings["targets"]["sim_s_per_wall_s_per_worker"])
+    )
+    text = render_report(cells, checks, _settings_lines(out_dir), figures, out_dir, throughput)
     path = out_dir / "report.md"
     path.write_text(text, encoding="utf-8")
     return path

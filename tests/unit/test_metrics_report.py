@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import pytest
 
@@ -87,6 +88,18 @@ def test_build_report_writes_tables_csvs_and_plots(tmp_path) -> None:
     for name in ("fig10_indoor.png", "fig11_indoor.png", "fig13_indoor.png"):
         png = tmp_path / "plots" / name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_throughput_is_each_runs_simulated_over_wall_time(tmp_path) -> None:
+    results = _results()
+    # no wall time on record: left out of the rates, not divided by
+    results[0] = dataclasses.replace(results[0], wall_s=0.0)
+    text = build_report(tmp_path, results, default_settings(), plots=False).read_text()
+    section = text.split("## Throughput", 1)[1].split("## ", 1)[0]
+    assert "target: 500 per worker" in section
+    # humaq: 5 s per update over 0.1 wall s -> 50 x updates: 2000, 1500, 3100, 2100, 1400
+    assert "| indoor | humaq | 6 | 1310 | 0.5 | 2000 | 1400 | 3100 |" in section
+    assert "| indoor | fresh | 6 | 1830 | 0.6 | 3050 | 2950 | 3150 |" in section
 
 
 def test_results_file_round_trip_and_damage(tmp_path) -> None:
