@@ -2,9 +2,9 @@
 
 The project itself is declared in pyproject.toml; this file only adds extension modules, and
 only when asked. mypyc compiles these modules from their type annotations into C: the same
-source, the same runs bit for bit (tests/test_compiled_build.py), about 1.5x the campaign
-throughput (bench/bench_throughput.py). Everything else stays Python, and without
-HUMAQ_COMPILE the install is pure Python.
+source, the same runs bit for bit (tests/integration/test_compiled_build.py), 1.6-2.2x the
+campaign throughput of plain Python on the same CPython (bench/bench_throughput.py).
+Everything else stays Python, and without HUMAQ_COMPILE the install is pure Python.
 """
 
 from __future__ import annotations

@@ -8,21 +8,26 @@ Printed side by side (nothing asserted: machines are noisy; medians of --repeat 
    the companion's byte parsing (Link._feed), and the rest of the companion; per message.
 3. The codec alone, per message: the companion's frame decode (companion.mavframe, beside
    pymavlink's decode) and the simulator's frame encode (sitl.link.frame_v2).
-4. K worker processes (multiprocessing), each doing whole runs: total and per-worker rates.
-5. With --python PATH (another install of the project: the compiled build in its own venv,
-   or a venv made with another CPython): the same run under each, in alternating subprocesses.
-   The CPython build matters too: Debian's python3.11 ran this code 1.13-1.20x as fast as a
-   shared-libpython build without PGO (pyenv's default) on the same machine (2026-12-21).
+4. K worker processes (multiprocessing), each doing whole runs, a pool of 1 and a pool of K in
+   turn for --repeat rounds: total and per-worker rates, and K workers over 1 (medians).
+5. With --python PATH, repeatable (another install of the project: the compiled build in its
+   own venv, or a venv made with another CPython): the same run under each, in alternating
+   subprocesses, each install described (CPython version, shared or linked-in libpython,
+   plain or compiled). The CPython build matters as much as ours: the compiled build ran
+   1.4-1.5x as fast on Debian's python3.11 (libpython linked into the executable) as on a
+   shared-libpython build without PGO (pyenv's, this project's machine), 2026-12-21.
 
 The first line says which build runs: plain Python, or the compiled one (setup.py,
 HUMAQ_COMPILE=1), whose native methods the timers of 2. cannot wrap (that part is skipped).
 
     .venv/bin/python bench/bench_throughput.py [--mission indoor] [--repeat 3] [--workers 2]
-        [--python /path/to/other/venv/bin/python]
+        [--python /path/to/other/venv/bin/python ...]
 
     # the compiled build beside this tree's plain Python:
     python3 -m venv /tmp/humaq-compiled && HUMAQ_COMPILE=1 /tmp/humaq-compiled/bin/pip install .
     .venv/bin/python bench/bench_throughput.py --python /tmp/humaq-compiled/bin/python
+    # its workers (run the bench with that interpreter):
+    /tmp/humaq-compiled/bin/python bench/bench_throughput.py
 """
 
 from __future__ import annotations
