@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from companion.config import CompanionConfig
 from companion.head import Head, SensorTimeout
@@ -35,16 +35,16 @@ from companion.vehicle import (
 )
 
 # end reasons (run.json, --json, RunSummary.end_reason)
-GOAL = "goal"
-HUNGER = "hunger_shutdown"
-UPDATE_LIMIT = "update_limit"
-LOSS_OF_CONTROL = "loss_of_control"
-LINK_LOST = "link_lost"
-INTERRUPTED = "interrupted"
-WATCHDOG = "watchdog"
-PREFLIGHT = "preflight_failed"
-CONNECT_FAILED = "connect_failed"
-ERROR = "error"
+GOAL: Final = "goal"
+HUNGER: Final = "hunger_shutdown"
+UPDATE_LIMIT: Final = "update_limit"
+LOSS_OF_CONTROL: Final = "loss_of_control"
+LINK_LOST: Final = "link_lost"
+INTERRUPTED: Final = "interrupted"
+WATCHDOG: Final = "watchdog"
+PREFLIGHT: Final = "preflight_failed"
+CONNECT_FAILED: Final = "connect_failed"
+ERROR: Final = "error"
 
 
 @dataclass

@@ -22,7 +22,7 @@ from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, TypeAlias
+from typing import Any, Final, Protocol, TypeAlias
 
 from mypy_extensions import mypyc_attr
 from pymavlink import mavutil
@@ -34,20 +34,23 @@ from companion.mavframe import V2_HEADER, FastDecoder, FastEncoder
 MAVLinkMessage: TypeAlias = mavlink.MAVLink_message
 
 # MAVLink2 signing timestamps count 10 us units since 2015-01-01 (MAVLink signing spec).
-_SIGNING_EPOCH_S = 1420070400
-_SIGNING_TICKS_PER_S = 100_000
-_READ_CHUNK = 65536
-_V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
-_MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
-_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNING_EPOCH_S: Final = 1420070400
+_SIGNING_TICKS_PER_S: Final = 100_000
+_READ_CHUNK: Final = 65536
+_V1: Final = mavlink.PROTOCOL_MARKER_V1
+_V2: Final = mavlink.PROTOCOL_MARKER_V2
+_MAGIC: Final = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
+_SIGNED: Final = mavlink.MAVLINK_IFLAG_SIGNED
 # a frame's bytes around its payload: header (magic included) and CRC, and the signature
-_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2
-_V2_SIGNED_OVERHEAD = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-_V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
-_DECODER = FastDecoder()  # plans are per message type, shared by every link
-_ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
-_HEADER_V2 = mavlink.HEADER_LEN_V2
-_LENGTH_AT, _FLAGS_AT = 1, 2  # a frame's payload length byte; MAVLink2's incompat flags
+_V2_OVERHEAD: Final = mavlink.HEADER_LEN_V2 + 2
+_V2_SIGNED_OVERHEAD: Final = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_V1_OVERHEAD: Final = mavlink.HEADER_LEN_V1 + 2
+_DECODER: Final = FastDecoder()  # plans are per message type, shared by every link
+_ENCODER: Final = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
+_HEADER_V2: Final = mavlink.HEADER_LEN_V2
+# a frame's payload length byte; MAVLink2's incompat flags
+_LENGTH_AT: Final = 1
+_FLAGS_AT: Final = 2
 
 
 @mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible

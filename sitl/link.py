@@ -15,14 +15,14 @@ import random
 import re
 import struct
 from collections.abc import Iterable, Sequence
-from typing import Any, NamedTuple, TypeAlias
+from typing import Any, Final, NamedTuple, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.faults import FaultInjector
 
 # ArduPilot's stream groups (REQUEST_DATA_STREAM ids) and the messages of each we serve.
-STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+STREAM_GROUPS: Final[dict[int, tuple[int, ...]]] = {
     mav.MAV_DATA_STREAM_EXTENDED_STATUS: (mav.MAVLINK_MSG_ID_SYS_STATUS,),
     mav.MAV_DATA_STREAM_POSITION: (
         mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
@@ -39,16 +39,16 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
         mav.MAVLINK_MSG_ID_RANGEFINDER,
     ),
 }
-DEFAULT_STREAM_HZ = 1.0  # ArduPilot Rover's SRn_* defaults
+DEFAULT_STREAM_HZ: Final = 1.0  # ArduPilot Rover's SRn_* defaults
 
 
-_FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
+_FAST_CRC: Final = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
 # len, incompat (0: unsigned), compat (0), seq, sysid, compid, msgid: after the marker
-_HEADER = struct.Struct("<BxxBBB3s")
-_CRC_FIELD = struct.Struct("<H")
+_HEADER: Final = struct.Struct("<BxxBBB3s")
+_CRC_FIELD: Final = struct.Struct("<H")
 
 
-_CRC_INIT = 0xFFFF
+_CRC_INIT: Final = 0xFFFF
 # pymavlink's generated MAVLink_*_message classes: untyped, so Any to the type checker
 MessageClass: TypeAlias = Any
 
@@ -98,7 +98,7 @@ class _PayloadSpec:
         self.ident = _ident(cls)
 
 
-_PAYLOAD_SPECS: dict[MessageClass, _PayloadSpec] = {}
+_PAYLOAD_SPECS: Final[dict[MessageClass, _PayloadSpec]] = {}
 
 
 def _payload_spec(cls: MessageClass) -> _PayloadSpec:
@@ -173,7 +173,7 @@ class _Layout:
         return self.pack(*values)
 
 
-_FORMAT_CODE = re.compile(r"\d*[a-zA-Z?]")
+_FORMAT_CODE: Final = re.compile(r"\d*[a-zA-Z?]")
 
 
 class Packer:
@@ -253,7 +253,7 @@ def _zero(cls: MessageClass, field: str) -> Any:
     return [0] * length if length else 0
 
 
-_new_tuple = tuple.__new__
+_new_tuple: Final = tuple.__new__
 
 
 class Outgoing(NamedTuple):
@@ -278,13 +278,13 @@ class Outgoing(NamedTuple):
 
 
 # incoming unsigned MAVLink2 frames: marker, len, incompat, compat, seq, sysid, compid, msgid
-_RX_HEADER = struct.Struct("<xBBBBBBHB")  # pymavlink's mav20_unpacker, the marker skipped
-_V2_MARKER = mav.PROTOCOL_MARKER_V2
-_V2_OVERHEAD = mav.HEADER_LEN_V2 + 2  # header (marker included) and CRC around the payload
-_V2_HEADER_LEN = mav.HEADER_LEN_V2
-_MSGID_HIGH_SHIFT = 16
-_CRC_LEN = 2
-_PAYLOAD_COPY_START = 6  # decode() keeps msgbuf[6:-2] as _payload (sic), so do we
+_RX_HEADER: Final = struct.Struct("<xBBBBBBHB")  # pymavlink's mav20_unpacker, the marker skipped
+_V2_MARKER: Final = mav.PROTOCOL_MARKER_V2
+_V2_OVERHEAD: Final = mav.HEADER_LEN_V2 + 2  # header (marker included) and CRC around the payload
+_V2_HEADER_LEN: Final = mav.HEADER_LEN_V2
+_MSGID_HIGH_SHIFT: Final = 16
+_CRC_LEN: Final = 2
+_PAYLOAD_COPY_START: Final = 6  # decode() keeps msgbuf[6:-2] as _payload (sic), so do we
 
 
 class _DecodePlan:
@@ -342,7 +342,7 @@ def _picker(picks: Sequence[int | slice]) -> Any:
     return pick
 
 
-_DECODE_PLANS: dict[int, _DecodePlan] = {}
+_DECODE_PLANS: Final[dict[int, _DecodePlan]] = {}
 
 
 def _decode_plan(msgid: int) -> _DecodePlan | None:

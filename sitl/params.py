@@ -7,11 +7,13 @@ metres (4.5 had RNGFND1_MIN_CM/MAX_CM in centimetres).
 
 from __future__ import annotations
 
+from typing import Final
+
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.config import ConfigError, SimConfig
 
-_SERVO_SUFFIXES = ("FUNCTION", "MIN", "MAX", "TRIM")
+_SERVO_SUFFIXES: Final = ("FUNCTION", "MIN", "MAX", "TRIM")
 
 
 class ParamStore:

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 import random
+from typing import Final
 
 from sitl.config import LightSensorSection, RangefinderSection
 from sitl.environments import Terrain
 from sitl.world import World
 
-_PI, _TAU = math.pi, math.tau  # module constants: one lookup each in the per-reading code
+_PI: Final = math.pi  # module constants: no lookup of math's in the per-reading code
+_TAU: Final = math.tau
 
 
 class LightSensor:

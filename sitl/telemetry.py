@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -20,12 +20,12 @@ if TYPE_CHECKING:
     from sitl.simulator import Simulator
 
 # ArduPilot's Location scaling: metres per 1e-7 degree of latitude (AP_Math/location.h)
-LOCATION_SCALING_FACTOR = 0.011131884502145034
-UINT16_MAX = 0xFFFF
-INT16_MAX = 0x7FFF
+LOCATION_SCALING_FACTOR: Final = 0.011131884502145034
+UINT16_MAX: Final = 0xFFFF
+INT16_MAX: Final = 0x7FFF
 
 # EKF_STATUS_REPORT flags: a healthy EKF3 on a rover (attitude, velocities, positions)
-EKF_FLAGS_READY = (
+EKF_FLAGS_READY: Final = (
     mav.EKF_ATTITUDE
     | mav.EKF_VELOCITY_HORIZ
     | mav.EKF_VELOCITY_VERT
@@ -35,9 +35,9 @@ EKF_FLAGS_READY = (
     | mav.EKF_PRED_POS_HORIZ_REL
     | mav.EKF_PRED_POS_HORIZ_ABS
 )
-EKF_FLAGS_WARMUP = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
+EKF_FLAGS_WARMUP: Final = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
 
-_SENSORS = (
+_SENSORS: Final = (
     mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -49,10 +49,13 @@ _SENSORS = (
 )
 
 # SERVOn_FUNCTION values of the drive outputs (ArduPilot SRV_Channel::Aux_servo_function_t)
-_THROTTLE_LEFT, _THROTTLE_RIGHT, _THROTTLE, _STEERING = 73, 74, 70, 26
+_THROTTLE_LEFT: Final = 73
+_THROTTLE_RIGHT: Final = 74
+_THROTTLE: Final = 70
+_STEERING: Final = 26
 
-FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | mav.FIRMWARE_VERSION_TYPE_DEV
-CAPABILITIES = (
+FLIGHT_SW_VERSION: Final = (4 << 24) | (7 << 16) | (0 << 8) | mav.FIRMWARE_VERSION_TYPE_DEV
+CAPABILITIES: Final = (
     mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -65,21 +68,21 @@ CAPABILITIES = (
 
 
 # the streamed messages, packed straight from their fields (sitl.link.Packer)
-HEARTBEAT = Packer(mav.MAVLink_heartbeat_message)
-SYS_STATUS = Packer(mav.MAVLink_sys_status_message)
-BATTERY_STATUS = Packer(mav.MAVLink_battery_status_message)
-ATTITUDE = Packer(mav.MAVLink_attitude_message)
-VFR_HUD = Packer(mav.MAVLink_vfr_hud_message)
-GLOBAL_POSITION_INT = Packer(mav.MAVLink_global_position_int_message)
-LOCAL_POSITION_NED = Packer(mav.MAVLink_local_position_ned_message)
-EKF_STATUS_REPORT = Packer(mav.MAVLink_ekf_status_report_message)
-DISTANCE_SENSOR = Packer(mav.MAVLink_distance_sensor_message)
-RANGEFINDER = Packer(mav.MAVLink_rangefinder_message)
-SERVO_OUTPUT_RAW = Packer(mav.MAVLink_servo_output_raw_message)
-SYSTEM_TIME = Packer(mav.MAVLink_system_time_message)
-AUTOPILOT_VERSION = Packer(mav.MAVLink_autopilot_version_message)
-HOME_POSITION = Packer(mav.MAVLink_home_position_message)
-NAMED_VALUE_FLOAT = Packer(mav.MAVLink_named_value_float_message)
+HEARTBEAT: Final = Packer(mav.MAVLink_heartbeat_message)
+SYS_STATUS: Final = Packer(mav.MAVLink_sys_status_message)
+BATTERY_STATUS: Final = Packer(mav.MAVLink_battery_status_message)
+ATTITUDE: Final = Packer(mav.MAVLink_attitude_message)
+VFR_HUD: Final = Packer(mav.MAVLink_vfr_hud_message)
+GLOBAL_POSITION_INT: Final = Packer(mav.MAVLink_global_position_int_message)
+LOCAL_POSITION_NED: Final = Packer(mav.MAVLink_local_position_ned_message)
+EKF_STATUS_REPORT: Final = Packer(mav.MAVLink_ekf_status_report_message)
+DISTANCE_SENSOR: Final = Packer(mav.MAVLink_distance_sensor_message)
+RANGEFINDER: Final = Packer(mav.MAVLink_rangefinder_message)
+SERVO_OUTPUT_RAW: Final = Packer(mav.MAVLink_servo_output_raw_message)
+SYSTEM_TIME: Final = Packer(mav.MAVLink_system_time_message)
+AUTOPILOT_VERSION: Final = Packer(mav.MAVLink_autopilot_version_message)
+HOME_POSITION: Final = Packer(mav.MAVLink_home_position_message)
+NAMED_VALUE_FLOAT: Final = Packer(mav.MAVLink_named_value_float_message)
 
 
 class Geo:
