@@ -14,7 +14,7 @@ Printed side by side (nothing asserted: machines are noisy; medians of --repeat 
    own venv, or a venv made with another CPython): the same run under each, in alternating
    subprocesses, each install described (CPython version, shared or linked-in libpython,
    plain or compiled). The CPython build matters as much as ours: the compiled build ran
-   1.4-1.5x as fast on Debian's python3.11 (libpython linked into the executable) as on a
+   1.15-1.45x as fast on Debian's python3.11 (libpython linked into the executable) as on a
    shared-libpython build without PGO (pyenv's, this project's machine), 2026-12-21.
 
 The first line says which build runs: plain Python, or the compiled one (setup.py,
