@@ -165,8 +165,9 @@ def interpreter() -> str:
     return f"CPython {platform.python_version()} ({sys.executable}; {shared}); {build}"
 
 
-def _rate_in(python: str, mission: str, seed: int) -> float:
-    """sim-s per wall-s of one run (after a warm-up run) in a fresh `python` process."""
+def _rate_in(python: str, mission: str, seed: int) -> tuple[float, str]:
+    """sim-s per wall-s of one run (after a warm-up run) in a fresh `python` process, and
+    that process's `interpreter()`."""
     done = subprocess.run(
         [python, __file__, "--mission", mission, "--seed", str(seed), "--one-rate"],
         capture_output=True, text=True,
@@ -178,16 +179,19 @@ def _rate_in(python: str, mission: str, seed: int) -> float:
             f"(pip install -e ., or pip install . for the compiled build), but the run "
             f"failed: {last}"
         )
-    return float(done.stdout.split()[-1])
+    described, rate = done.stdout.strip().rsplit("\n", 1)
+    return float(rate), described.strip()
 
 
 def interpreters(others: list[str], mission: str, seed: int, rounds: int) -> None:
     """This interpreter and `others`, one subprocess run each in turn (load drifts alike)."""
     pythons = [sys.executable, *others]
     rates: dict[str, list[float]] = {python: [] for python in pythons}
+    described: dict[str, str] = {}
     for _ in range(rounds):
         for python in pythons:
-            rates[python].append(_rate_in(python, mission, seed))
+            rate, described[python] = _rate_in(python, mission, seed)
+            rates[python].append(rate)
     base = statistics.median(rates[sys.executable])
     print(f"== installs, alternating subprocesses (medians of {rounds}; target 500):")
     for python in pythons:
@@ -195,13 +199,7 @@ def interpreters(others: list[str], mission: str, seed: int, rounds: int) -> Non
         label = "this one" if python == sys.executable else python
         print(f"   {med:5.0f} sim-s per wall-s ({med / base:.2f}x this one; min "
               f"{min(rates[python]):.0f}, max {max(rates[python]):.0f})  {label}: "
-              f"{_describe(python)}")  # fmt: skip
-
-
-def _describe(python: str) -> str:
-    """`interpreter()` as `python` reports it."""
-    done = subprocess.run([python, __file__, "--describe"], capture_output=True, text=True)
-    return done.stdout.strip() or "(did not say)"
+              f"{described[python]}")  # fmt: skip
 
 
 def _worker(args: tuple[str, int]) -> tuple[float, float, int]:
@@ -253,14 +251,11 @@ def main() -> None:
         help="another install's interpreter to compare (e.g. the compiled build); repeatable",
     )  # fmt: skip
     p.add_argument("--one-rate", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--describe", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.describe:  # a subprocess of interpreters(): which CPython and build it is
-        print(interpreter())
-        return
-    if args.one_rate:  # a subprocess of interpreters(): a warm-up run, then the measured one
-        one_run(args.mission, args.seed)
+    if args.one_rate:  # a subprocess of interpreters(): which build it is, a warm-up run,
+        one_run(args.mission, args.seed)  # then the measured one
         sim_s, wall, _ = one_run(args.mission, args.seed)
+        print(interpreter())
         print(sim_s / wall)
         return
     print(f"== {interpreter()}")

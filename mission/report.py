@@ -283,7 +283,7 @@ def render_report(
     settings_lines: Sequence[str],
     plots: Sequence[Path],
     out_dir: Path,
-    throughput_lines: Sequence[str] = (),
+    throughput_lines: Sequence[str],
 ) -> str:
     """The whole report.md text."""
     lines = ["# HuMAQ campaign report", ""]
