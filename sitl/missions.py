@@ -62,6 +62,10 @@ class Mission:
     start: StartPose
     goal: Goal
     limits: Limits
+    # the pack's state of charge at boot (0..1); None = the simulator's [battery] default.
+    # A mission that starts on a part-used pack makes the battery run low within the run,
+    # so the Hunger agent and the Co-ordinator's Case I have something to decide.
+    battery_initial_charge: float | None = None
 
     def build_world(self) -> World:
         """The static world the simulator runs in."""
@@ -78,6 +82,7 @@ _MISSION_KEYS = {
     "start",
     "goal",
     "limits",
+    "battery",
 }
 
 
@@ -233,6 +238,11 @@ def parse_mission(data: dict[str, Any], source: str) -> Mission:
         raise r.fail("limits.max_updates", "a positive integer", max_updates)
     limits = Limits(max_updates, r.number(lim, "max_time_s", "limits", 1.0, default=3600.0))
 
+    charge = None
+    if "battery" in data:
+        b = r.table(data, "battery", "battery")
+        r.keys(b, {"initial_charge"}, "battery")
+        charge = r.number(b, "initial_charge", "battery", 0.0, 1.0)
     mission = Mission(
         name=name,
         description=description,
@@ -244,6 +254,7 @@ def parse_mission(data: dict[str, Any], source: str) -> Mission:
         start=start,
         goal=goal,
         limits=limits,
+        battery_initial_charge=charge,
     )
     # the rover must start free, or the first tick would count a contact
     if mission.build_world().collides(start.x, start.y, 0.05):

@@ -9,6 +9,7 @@ given seed and the same client bytes give the same run, bit for bit.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import random
 from dataclasses import dataclass
@@ -82,7 +83,10 @@ class Simulator:
         s = mission.start
         self.body = RoverBody(cfg.rover, s.x, s.y, s.heading_deg)
         self.head = Head(cfg.head)
-        self.battery = Battery(cfg.battery)
+        battery = cfg.battery
+        if mission.battery_initial_charge is not None:
+            battery = dataclasses.replace(battery, initial_charge=mission.battery_initial_charge)
+        self.battery = Battery(battery)
         self.light_sensor = LightSensor(cfg.light_sensor)
         self.range_sensor = Rangefinder(cfg.rangefinder)
         self.params = ParamStore(cfg)
