@@ -19,6 +19,7 @@ from companion.humaq.states import (
     N_HUNGER_STATES,
     N_OBSTACLE_STATES,
     Percepts,
+    n_goal_states,
     sector_toward,
 )
 from companion.humaq.types import N_SECTORS, Observation
@@ -28,6 +29,7 @@ CONTINUE, SHUTDOWN = 0, 1  # Hunger's actions
 # rewards.light_gain: eq. 3a's gain read off the brightest sectors (every update / arrival only)
 LIGHT_GAIN_BRIGHTEST = "brightest"
 LIGHT_GAIN_BRIGHTEST_ON_ARRIVAL = "brightest_on_arrival"
+LIGHT_GAIN_POTENTIAL = "potential"  # gamma * brightest after - brightest before (Ng et al. 1999)
 
 QChange = tuple[int, int, float, float]  # (state, action, old, new)
 
@@ -132,15 +134,18 @@ def select_action(
     runs_completed: int,
     rng: np.random.Generator,
     allowed: np.ndarray | None = None,
+    epsilon_floor: float = 0.0,
 ) -> Selection:
-    """Epsilon-greedy or softmax choice over one table row, decayed by the runs completed.
+    """Epsilon-greedy or softmax choice over one table row, decayed by the runs completed;
+    epsilon-greedy explores at least `epsilon_floor` (the stuck rover's, see
+    `ExplorationConfig.repeating_epsilon`).
 
     Always draws the same number of variates from `rng` for a given strategy, so a replay
     with the same generator state makes the same choice."""
     greedy = greedy_action(row, allowed)
     candidates = np.arange(row.size) if allowed is None else np.flatnonzero(allowed)
     if exploration.strategy == "epsilon_greedy":
-        epsilon = exploration.epsilon(runs_completed)
+        epsilon = max(exploration.epsilon(runs_completed), epsilon_floor)
         explore_draw, pick = rng.random(), rng.integers(candidates.size)
         action = int(candidates[pick]) if explore_draw < epsilon else greedy
     else:
@@ -177,14 +182,18 @@ class Agent:
     """An agent: a named table over its states, and how it reads its state off the percepts."""
 
     name: str = ""
-    n_states: int = 0
+    n_states: int = 0  # the paper's count; `states_for` may widen it by configuration
 
-    def __init__(self, table: QTable) -> None:
-        if table.shape[0] != self.n_states:
-            raise ValueError(
-                f"{self.name} table must have {self.n_states} states, got {table.shape[0]}"
-            )
+    def __init__(self, table: QTable, config: HumaqConfig | None = None) -> None:
+        expected = self.n_states if config is None else self.states_for(config)
+        if table.shape[0] != expected:
+            raise ValueError(f"{self.name} table must have {expected} states, got {table.shape[0]}")
         self.table = table
+
+    @classmethod
+    def states_for(cls, config: HumaqConfig) -> int:
+        """How many states this agent's table has under `config`."""
+        return cls.n_states
 
     def state(self, percepts: Percepts) -> int:
         raise NotImplementedError
@@ -200,6 +209,10 @@ class GoalSeekingAgent(Agent):
     name = "goal"
     n_states = N_GOAL_STATES
     n_actions = N_SECTORS
+
+    @classmethod
+    def states_for(cls, config: HumaqConfig) -> int:
+        return n_goal_states(config)
 
     def state(self, percepts: Percepts) -> int:
         return percepts.goal
@@ -218,13 +231,16 @@ class GoalSeekingAgent(Agent):
             step.reached_goal and rewards.light_gain == LIGHT_GAIN_BRIGHTEST_ON_ARRIVAL
         )
         if after is not None and step.sector is not None:
-            if brightest:
+            if rewards.light_gain == LIGHT_GAIN_POTENTIAL:
+                gamma = config.learning.gamma
+                reward += gamma * max(step.next_obs.sweep.light) - max(step.obs.sweep.light)
+            elif brightest:
                 reward += max(step.next_obs.sweep.light) - max(step.obs.sweep.light)
             else:
                 reward += step.next_obs.sweep.light[after] - step.obs.sweep.light[step.sector]
         if step.reached_goal:
             reward += rewards.goal_reached
-        return float(reward)
+        return float(reward - rewards.step_cost)
 
 
 class ObstacleAvoidanceAgent(Agent):

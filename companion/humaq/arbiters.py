@@ -53,6 +53,7 @@ from companion.humaq.types import N_SECTORS
 
 N_JOINT_ACTIONS = 1 + N_SECTORS * N_SPEED_LEVELS
 JOINT_SHUTDOWN = 0
+Move = tuple[int | None, int | None]  # (sector driven toward, speed level); None = not this
 
 
 def joint_action(sector: int, speed_level: int) -> int:
@@ -123,6 +124,11 @@ class Arbiter(ABC):
         """Number of actions of each agent's table under this arbiter."""
 
     @abstractmethod
+    def column_moves(self, agent: str) -> list[Move]:
+        """What each column of `agent`'s table makes the rover do: (sector, speed level),
+        None where the column says nothing of it (the innate prior reads this)."""
+
+    @abstractmethod
     def decide(self, agents: dict[str, Agent], percepts: Percepts, ctx: Context) -> Arbitration:
         """Choose the action for the current percepts."""
 
@@ -172,6 +178,13 @@ class PriorityArbiter(Arbiter):
     def action_widths(self) -> dict[str, int]:
         return {"hunger": 2, "obstacle": N_SPEED_LEVELS, "goal": N_SECTORS}
 
+    def column_moves(self, agent: str) -> list[Move]:
+        if agent == "goal":
+            return [(k, None) for k in range(N_SECTORS)]
+        if agent == "obstacle":
+            return [(None, s) for s in range(N_SPEED_LEVELS)]
+        return [(None, None), (None, None)]
+
     def decide(self, agents: dict[str, Agent], percepts: Percepts, ctx: Context) -> Arbitration:
         cfg = ctx.config
         states = {name: agents[name].state(percepts) for name in AGENT_NAMES}
@@ -193,8 +206,9 @@ class PriorityArbiter(Arbiter):
                 states=states,
                 notes=["hunger: shut down"],
             )
-        goal = self._select(agents, "goal", states, ctx)
-        obstacle = self._select(agents, "obstacle", states, ctx)
+        stuck = bool(percepts.rep)
+        goal = self._select(agents, "goal", states, ctx, self.open_sectors(percepts, cfg), stuck)
+        obstacle = self._select(agents, "obstacle", states, ctx, repeating=stuck)
         sector, creep, notes = self.rule_one(goal.action, percepts, cfg)
         speed = 0
         if sector is not None:
@@ -220,10 +234,32 @@ class PriorityArbiter(Arbiter):
 
     @staticmethod
     def _select(
-        agents: dict[str, Agent], name: str, states: dict[str, int], ctx: Context
+        agents: dict[str, Agent],
+        name: str,
+        states: dict[str, int],
+        ctx: Context,
+        allowed: np.ndarray | None = None,
+        repeating: bool = False,
     ) -> Selection:
+        """The agent's choice; a rover whose view has not changed for the repetition window
+        (`repeating`) is not getting anywhere, so it explores at `repeating_epsilon` at
+        least: a settled table can hold a loop that greedy choice would repeat for good."""
         row = agents[name].table.values[states[name]]
-        return select_action(row, ctx.config.exploration, ctx.runs_completed, ctx.rng)
+        exploration = ctx.config.exploration
+        floor = exploration.repeating_epsilon if repeating else 0.0
+        return select_action(row, exploration, ctx.runs_completed, ctx.rng, allowed, floor)
+
+    @staticmethod
+    def open_sectors(percepts: Percepts, config: HumaqConfig) -> np.ndarray | None:
+        """With `rule_one = "mask"`, the rotations Rule I lets through (sectors beyond zone
+        0): the goal agent chooses among them and values its next state by them, so it
+        learns the worth of what the rover can do, not of a move the Modifier would refuse
+        (Russell & Zimdars' "illusion of control"). None: every rotation (the paper's
+        fallback, or no sector open, when Rule I's all-blocked case decides)."""
+        if config.arbiter.rule_one != "mask":
+            return None
+        open_ = np.asarray(percepts.sector_zones) > 0
+        return open_ if open_.any() else None
 
     @staticmethod
     def rule_one(
@@ -283,6 +319,8 @@ class PriorityArbiter(Arbiter):
             next_allowed = None
             if name == "hunger" and next_state is not None:
                 next_allowed = _hunger_allowed(agents, step.next_percepts, ctx)
+            if name == "goal" and next_state is not None:
+                next_allowed = self.open_sectors(step.next_percepts, cfg)
             change = agent.table.watkins(
                 arbitration.states[name],
                 arbitration.credited[name],
@@ -301,10 +339,30 @@ class _JointArbiter(Arbiter):
     def action_widths(self) -> dict[str, int]:
         return dict.fromkeys(AGENT_NAMES, N_JOINT_ACTIONS)
 
+    def column_moves(self, agent: str) -> list[Move]:
+        return [decode_joint_action(a) or (None, None) for a in range(N_JOINT_ACTIONS)]
+
     @staticmethod
     def allowed(agents: dict[str, Agent], percepts: Percepts, ctx: Context) -> np.ndarray:
-        """Every drive action; shut down only where Hunger may choose it."""
-        mask = np.ones(N_JOINT_ACTIONS, dtype=bool)
+        """The drive actions the Modifier's rules allow, as a mask: Rule I, no sector in zone
+        0; Rule II, no level above that sector's zone cap. So a joint arbiter obeys the same
+        safety rules as the priority arbiter. If every sector is in zone 0: the creep of
+        `all_blocked = "clearest"` toward the farthest sector at level 0 when configured;
+        boxed in on all eight sides, any creep at level 0 (a joint action cannot stand
+        still). Shut down only where Hunger may choose it."""
+        cfg = ctx.config
+        mask = np.zeros(N_JOINT_ACTIONS, dtype=bool)
+        zones = percepts.sector_zones
+        for sector, zone in enumerate(zones):
+            if zone > 0:
+                for level in range(cfg.zones.speed_cap_by_zone[zone] + 1):
+                    mask[joint_action(sector, level)] = True
+        if not mask.any() and cfg.arbiter.all_blocked == "clearest":
+            clearest = greedy_action(np.asarray(zones, dtype=float))
+            if zones[clearest] > 0:
+                mask[joint_action(clearest, 0)] = True
+        if not mask.any():
+            mask[[joint_action(sector, 0) for sector in range(N_SECTORS)]] = True
         mask[JOINT_SHUTDOWN] = bool(_hunger_allowed(agents, percepts, ctx)[SHUTDOWN])
         return mask
 
@@ -408,7 +466,7 @@ class WLearningArbiter(_JointArbiter):
         self.w: dict[str, np.ndarray] = {}
 
     def fresh_state(self, ctx: Context) -> None:
-        self.w = {name: np.zeros(AGENT_TYPES[name].n_states) for name in AGENT_NAMES}
+        self.w = {name: np.zeros(AGENT_TYPES[name].states_for(ctx.config)) for name in AGENT_NAMES}
 
     def state_dict(self) -> dict[str, Any]:
         return {"w": {name: values.copy() for name, values in self.w.items()}}
@@ -420,7 +478,7 @@ class WLearningArbiter(_JointArbiter):
         loaded = {}
         for name in AGENT_NAMES:
             values = np.asarray(w[name], dtype=np.float64)
-            expected = (AGENT_TYPES[name].n_states,)
+            expected = self.w[name].shape  # fresh_state sized them for this configuration
             if values.shape != expected:
                 raise ValueError(f"W table {name!r}: expected shape {expected}, got {values.shape}")
             loaded[name] = values.copy()

@@ -43,6 +43,14 @@ class InitOffsetConfig:
 
 
 @dataclass(frozen=True)
+class PriorConfig:
+    """Innate initial values laid on the random table: instinct first, learning refines it."""
+
+    goal_toward_brightest: float = field(metadata=_rng(0.0))
+    obstacle_per_speed_level: float = field(metadata=_rng(0.0))
+
+
+@dataclass(frozen=True)
 class LearningConfig:
     """Watkins update: discount, learning-rate schedule, initial random table."""
 
@@ -53,6 +61,7 @@ class LearningConfig:
     init_low: float = field(metadata=_rng())
     init_high: float = field(metadata=_rng())
     init_offset: InitOffsetConfig
+    prior: PriorConfig
 
     def beta(self, visits: int) -> float:
         """Learning rate for the update of a (state, action) pair already updated `visits` times."""
@@ -70,6 +79,7 @@ class ExplorationConfig:
     temperature_initial: float = field(metadata=_rng(0.0, exclusive_min=True))
     temperature_decay: float = field(metadata=_rng(0.0, 1.0))
     temperature_min: float = field(metadata=_rng(0.0, exclusive_min=True))
+    repeating_epsilon: float = field(metadata=_rng(0.0, 1.0))
 
     def epsilon(self, runs_completed: int) -> float:
         """Exploration probability for a run after `runs_completed` earlier runs."""
@@ -88,6 +98,7 @@ class ArbiterConfig:
 
     name: str = field(metadata=_rng(choices=("priority", "sum_q", "w_learning")))
     all_blocked: str = field(metadata=_rng(choices=("stand_still", "clearest")))
+    rule_one: str = field(metadata=_rng(choices=("fallback", "mask")))
     w_learning_rate: float = field(metadata=_rng(0.0, 1.0))
 
 
@@ -113,10 +124,11 @@ class RewardsConfig:
     repetition_scale: float = field(metadata=_rng(0.0))
     goal_reached: float = field(metadata=_rng())
     light_gain: str = field(
-        metadata=_rng(choices=("moved_direction", "brightest_on_arrival", "brightest"))
+        metadata=_rng(choices=("moved_direction", "brightest_on_arrival", "brightest", "potential"))
     )
     max_range_cm: float = field(metadata=_rng(0.0, exclusive_min=True))
     speed_bonus: float = field(metadata=_rng(0.0))
+    step_cost: float = field(metadata=_rng(0.0))
 
     def repetition_term(self, repeated: bool) -> float:
         """The +10 / -20 (times scale) term for the next state's repetition percept."""
@@ -129,6 +141,12 @@ class RanksConfig:
     """How the goal-seeking state ranks the sweep's sectors (b1, b2, b3)."""
 
     dark_margin_counts: float = field(metadata=_rng(0.0))
+    b1_clearance_edges_cm: tuple[float, ...] = field(metadata=_rng(0.0, increasing=True))
+
+    @property
+    def clearance_classes(self) -> int:
+        """How many clearance classes the goal state tells apart (1 = the paper's state)."""
+        return len(self.b1_clearance_edges_cm) + 1
 
 
 @dataclass(frozen=True)
@@ -178,6 +196,7 @@ class HungerConfig:
 class HumaqConfig:
     """Everything the HuMAQ core needs; build it with `load_humaq_config`."""
 
+    preset: str  # "default", or the presets/NAME.toml laid on the defaults (e.g. "paper")
     learning: LearningConfig
     exploration: ExplorationConfig
     arbiter: ArbiterConfig
@@ -200,14 +219,38 @@ def default_config_dict() -> dict[str, Any]:
     return tomllib.loads(text)
 
 
+DEFAULT_PRESET = "default"  # defaults.toml alone
+
+
+def preset_names() -> list[str]:
+    """The presets a user may name: "default" and every presets/NAME.toml."""
+    folder = resources.files(__package__).joinpath("presets")
+    files = [p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml")]
+    return [DEFAULT_PRESET, *sorted(files)]
+
+
+def preset_dict(name: str) -> dict[str, Any]:
+    """The overrides a preset lays on defaults.toml ({} for "default")."""
+    if name == DEFAULT_PRESET:
+        return {}
+    names = preset_names()
+    if not isinstance(name, str) or name not in names:
+        raise HumaqConfigError(f"humaq.preset: expected one of {names}, got {name!r}")
+    path = resources.files(__package__).joinpath("presets", f"{name}.toml")
+    return tomllib.loads(path.read_text(encoding="utf-8"))
+
+
 def load_humaq_config(overrides: dict[str, Any] | None = None) -> HumaqConfig:
-    """Defaults overlaid with `overrides` (nested tables as in defaults.toml), validated."""
+    """Defaults, then the preset the overrides name (`preset = "paper"`), then the rest of
+    the overrides (nested tables as in defaults.toml), validated."""
     merged = default_config_dict()
     if overrides is not None:
         if not isinstance(overrides, dict):
             raise HumaqConfigError(
                 f"humaq: expected a table of overrides, got {type(overrides).__name__}"
             )
+        preset = overrides.get("preset", DEFAULT_PRESET)
+        _merge(merged, preset_dict(preset), f"humaq (preset {preset})")
         _merge(merged, overrides, "humaq")
     config = _build(HumaqConfig, merged, "humaq")
     _check_cross_field(config)
@@ -341,6 +384,7 @@ __all__ = [
     "HungerConfig",
     "InitOffsetConfig",
     "LearningConfig",
+    "PriorConfig",
     "RanksConfig",
     "RepetitionConfig",
     "RewardsConfig",
@@ -349,4 +393,6 @@ __all__ = [
     "ZonesConfig",
     "default_config_dict",
     "load_humaq_config",
+    "preset_dict",
+    "preset_names",
 ]

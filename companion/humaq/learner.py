@@ -20,7 +20,13 @@ import numpy as np
 from companion.humaq.agents import AGENT_NAMES, AGENT_TYPES, Agent, QTable, Transition
 from companion.humaq.arbiters import Arbiter, Arbitration, Context, Learned, make_arbiter
 from companion.humaq.config import HumaqConfig
-from companion.humaq.states import Percepts, RepetitionTracker, perceive
+from companion.humaq.states import (
+    Percepts,
+    RepetitionTracker,
+    decode_goal_state,
+    perceive,
+    split_goal_state,
+)
 from companion.humaq.types import Decision, Observation, UpdateRecord
 
 POLICY_SCHEMA = "humaq-policy"
@@ -62,15 +68,18 @@ class HuMAQ:
         self.agents: dict[str, Agent] = {
             name: AGENT_TYPES[name](
                 QTable.random(
-                    AGENT_TYPES[name].n_states,
+                    AGENT_TYPES[name].states_for(config),
                     widths[name],
                     config.learning,
                     rng,
                     config.learning.init_offset.of(name),
-                )
+                ),
+                config,
             )
             for name in AGENT_NAMES
         }
+        for name, agent in self.agents.items():
+            agent.table.values += innate_prior(name, agent.table.shape[0], self.arbiter, config)
         self.runs_completed = 0
         self.updates_total = 0
         self.arbiter.fresh_state(self._context())
@@ -208,7 +217,7 @@ class HuMAQ:
         assert isinstance(agents, dict)  # (_expect raised otherwise)
         tables = {}
         for name in AGENT_NAMES:
-            expected = (AGENT_TYPES[name].n_states, widths[name])
+            expected = (AGENT_TYPES[name].states_for(self.config), widths[name])
             entry = agents[name]
             q = np.asarray(entry.get("q"))
             visits = np.asarray(entry.get("visits"))
@@ -286,6 +295,29 @@ class HuMAQ:
             ),
             "exploration": {"strategy": exploration.strategy, **explore},
         }
+
+
+def innate_prior(name: str, n_states: int, arbiter: Arbiter, config: HumaqConfig) -> np.ndarray:
+    """The instinct laid on an agent's initial table (defaults.toml [learning.prior]).
+
+    Goal-seeking: every state values the rotation toward its brightest sector b1 above the
+    others, so an untrained rover starts as a light follower and learning only has to change
+    the states where following the light fails. Obstacle-avoidance: faster levels start
+    higher, so the rover drives as fast as Rule II allows until a speed proves costly."""
+    prior = config.learning.prior
+    values = np.zeros((n_states, arbiter.action_widths()[name]))
+    moves = arbiter.column_moves(name)
+    if name == "goal" and prior.goal_toward_brightest > 0.0:
+        for state in range(n_states):
+            b1 = decode_goal_state(split_goal_state(state)[1])[0]
+            for column, (sector, _) in enumerate(moves):
+                if sector == b1:
+                    values[state, column] += prior.goal_toward_brightest
+    if name == "obstacle" and prior.obstacle_per_speed_level > 0.0:
+        for column, (_, level) in enumerate(moves):
+            if level is not None:
+                values[:, column] += prior.obstacle_per_speed_level * level
+    return values
 
 
 def _expect(ok: bool, what: str, expected: Any, seen: Any) -> None:

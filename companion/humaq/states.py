@@ -91,6 +91,19 @@ def decode_obstacle_state(index: int) -> tuple[int, int, int, int]:
     return z1, z2, z3, rep
 
 
+def n_goal_states(config: HumaqConfig) -> int:
+    """Goal-seeking states: the paper's 1024, times the clearance classes of b1's range
+    (`ranks.b1_clearance_edges_cm`; one class, the paper's table, when there are no edges)."""
+    return N_GOAL_STATES * config.ranks.clearance_classes
+
+
+def split_goal_state(index: int) -> tuple[int, int]:
+    """(clearance class, the paper's state index 0..1023) of a goal-seeking state index."""
+    if index < 0:
+        raise ValueError(f"goal-seeking state must be >= 0, got {index!r}")
+    return divmod(index, N_GOAL_STATES)
+
+
 def hunger_state(battery_low: bool) -> int:
     """Hunger state: 0 battery above the threshold, 1 below."""
     return 1 if battery_low else 0
@@ -167,12 +180,13 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
     edges = config.zones.edges_cm
     sector_zones = tuple(zone_of(r, edges) for r in sweep.range_cm)
     zones = (sector_zones[ranks[0]], sector_zones[ranks[1]], sector_zones[ranks[2]])
+    clearance = zone_of(sweep.range_cm[ranks[0]], config.ranks.b1_clearance_edges_cm)
     return Percepts(
         ranks=ranks,
         rep=rep,
         zones=zones,
         sector_zones=sector_zones,
-        goal=goal_state(*ranks, rep),
+        goal=goal_state(*ranks, rep) + N_GOAL_STATES * clearance,
         obstacle=obstacle_state(*zones, rep),
         hunger=hunger_state(obs.battery_low),
         battery_low=obs.battery_low,
