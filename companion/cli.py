@@ -33,7 +33,7 @@ from companion.controller import (
     RunSummary,
     run_mission,
 )
-from companion.humaq.config import HumaqConfigError, load_humaq_config
+from companion.humaq.config import HumaqConfigError, load_humaq_config, preset_names
 from companion.humaq.learner import HuMAQ, PolicyStateError, describe_update
 from companion.humaq.qtables import QTableError
 from companion.humaq.types import Observation, UpdateRecord
@@ -171,6 +171,16 @@ def run_once(
     return code
 
 
+def add_preset_argument(p: argparse.ArgumentParser) -> None:
+    """`--preset NAME`: the same switch as `preset = NAME` in the config's [humaq] table."""
+    p.add_argument(
+        "--preset",
+        choices=preset_names(),
+        help="HuMAQ preset laid under the config's [humaq] table: 'default' (the tuned "
+        "learner) or 'paper' (the paper's method); default: the config's humaq.preset",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="humaq companion",
@@ -190,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-updates", type=int, metavar="N", help="end after N updates")
     p.add_argument("--seed", type=int, metavar="N", help="seed of all randomness")
     p.add_argument("--goal-threshold", type=float, metavar="X", help="light reading = goal")
+    add_preset_argument(p)
     p.add_argument("--json", action="store_true", help="last stdout line: JSON summary")
     return p
 
@@ -203,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides.setdefault("run", {})["seed"] = args.seed
     if args.goal_threshold is not None:
         overrides["goal"] = {"light_threshold": args.goal_threshold}
+    if args.preset is not None:
+        overrides["humaq"] = {"preset": args.preset}
     try:
         cfg = load_config(args.config)
         if overrides:

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from companion.humaq.config import preset_names
 from mission.campaign import (
     CampaignError,
     CampaignPlan,
@@ -56,6 +57,12 @@ def _parser(defaults: dict[str, Any]) -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start local)")
     p.add_argument("--config", type=Path, help="TOML overriding mission/defaults.toml")
+    p.add_argument(
+        "--preset",
+        choices=preset_names(),
+        help="HuMAQ preset of every core-based method that names none of its own "
+        "(humaq_paper names 'paper'); the same as preset = NAME in the settings' [core]",
+    )
     p.add_argument("--report-only", action="store_true", help="rebuild the report from DIR")
     p.add_argument(
         "--resume",
@@ -91,6 +98,8 @@ def _plan(args: argparse.Namespace, settings: dict[str, Any]) -> CampaignPlan:
         raise CampaignError(
             f"--method: expected a method name, a comma list or 'all', got {method_arg!r}"
         )
+    if args.preset is not None:
+        settings = {**settings, "core": {**settings.get("core", {}), "preset": args.preset}}
     return CampaignPlan(
         missions=missions,
         methods=methods,

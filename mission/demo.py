@@ -20,6 +20,7 @@ from pathlib import Path
 
 from companion import cli as companion_cli
 from companion.config import ConfigError, load_config, with_overrides
+from companion.humaq.config import DEFAULT_PRESET
 from mission.runner import mission_ref
 from sitl.missions import MissionError, load_mission
 
@@ -94,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dir", type=Path, default=DEFAULT_DIR, help="Q-tables and run records")
     p.add_argument("--max-updates", type=int, help="override the mission's update limit")
     p.add_argument("--json", action="store_true", help="last stdout line: JSON summary")
+    companion_cli.add_preset_argument(p)
     return p
 
 
@@ -111,13 +113,16 @@ def main(argv: list[str] | None = None) -> int:
             {
                 "goal": {"light_threshold": mission.goal.light_threshold},
                 "run": {"max_updates": limit, "seed": args.seed},
+                **({"humaq": {"preset": args.preset}} if args.preset else {}),
             },
         )
     except (MissionError, ConfigError) as exc:
         print(f"humaq demo: {exc}", file=sys.stderr)
         return companion_cli.EXIT_BAD_INPUT
     args.dir.mkdir(parents=True, exist_ok=True)
-    qtables = args.dir / "qtables.npz"
+    # each preset learns its own tables (their shapes may differ): qtables.npz, qtables-paper.npz
+    preset = cfg.humaq.get("preset", DEFAULT_PRESET)
+    qtables = args.dir / ("qtables.npz" if preset == DEFAULT_PRESET else f"qtables-{preset}.npz")
     run_dir = companion_cli.default_run_dir(args.dir)
     print(
         f"humaq demo: mission {mission.name} at {args.speedup:g}x, Q-tables {qtables} "

@@ -79,7 +79,7 @@ def build_policy(
     configuration, "rng_state" the generator's `bit_generator.state` when the run began."""
     recorded = recorded or {}
     try:
-        hcfg = load_humaq_config(recorded.get("humaq", config.humaq))
+        hcfg = load_humaq_config(_with_preset(recorded.get("humaq", config.humaq)))
         arbiter = state.get("arbiter") if state else None
         rng = np.random.default_rng(config.run.seed)
         policy = HuMAQ(hcfg, rng, arbiter=arbiter)
@@ -90,3 +90,12 @@ def build_policy(
     except (HumaqConfigError, PolicyStateError, KeyError, TypeError, ValueError) as exc:
         raise ReplayError(f"cannot rebuild the run's policy: {exc}") from None
     return policy
+
+
+def _with_preset(humaq: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A run recorded before presets existed ran the then defaults, the paper's method: its
+    effective configuration (which names no preset) is laid on the `paper` preset, so keys
+    added since keep the values that run had."""
+    if isinstance(humaq, dict) and "learning" in humaq and "preset" not in humaq:
+        return {"preset": "paper", **humaq}
+    return humaq
