@@ -37,27 +37,25 @@ def _monolithic(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
 
 
 def _mc(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    gamma, epsilon, level = float(opts["gamma"]), float(opts["epsilon"]), int(opts["speed_level"])
-    return MonteCarlo(config, seed, gamma, epsilon, level)
+    return MonteCarlo(config, seed, float(opts["gamma"]), int(opts["speed_level"]))
 
 
 def _dp(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    gamma, epsilon, level = float(opts["gamma"]), float(opts["epsilon"]), int(opts["speed_level"])
-    return ModelDP(
-        config, seed, gamma, epsilon, level, float(opts["theta"]), int(opts["max_sweeps"])
-    )
+    gamma, level = float(opts["gamma"]), int(opts["speed_level"])
+    return ModelDP(config, seed, gamma, level, float(opts["theta"]), int(opts["max_sweeps"]))
 
 
 # name -> (factory, the method's own parameter names)
 METHODS: dict[str, tuple[Callable[[HumaqConfig, int, dict[str, Any]], Policy], frozenset[str]]] = {
     "humaq": (_core, frozenset()),
+    "humaq_paper": (_core, frozenset()),
     "fresh": (_core, frozenset()),
     "sumq": (_core, frozenset()),
     "wlearning": (_core, frozenset()),
     "phototaxis": (_phototaxis, frozenset({"speed_level"})),
     "monolithic": (_monolithic, frozenset()),
-    "mc": (_mc, frozenset({"gamma", "epsilon", "speed_level"})),
-    "dp": (_dp, frozenset({"gamma", "epsilon", "speed_level", "theta", "max_sweeps"})),
+    "mc": (_mc, frozenset({"gamma", "speed_level"})),
+    "dp": (_dp, frozenset({"gamma", "speed_level", "theta", "max_sweeps"})),
 }
 
 

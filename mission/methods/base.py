@@ -58,6 +58,10 @@ class BaselinePolicy:
     """
 
     learns_shutdown: ClassVar[bool] = False
+    # whose rewards (eq. 4 weighted) a learning baseline sums: a learner of where to go
+    # takes the goal-seeking agent's alone (eq. 3b's distance term pays for driving about,
+    # which would reward a wander as much as a way to the lamp)
+    reward_agents: ClassVar[tuple[str, ...]] = ("goal", "obstacle", "hunger")
 
     def __init__(self, config: HumaqConfig, seed: int) -> None:
         self.config = config
@@ -153,7 +157,7 @@ class BaselinePolicy:
             "hunger": self._hunger.reward(step, self.config),
         }
         weights = self.config.weights
-        reward = sum(raw[name] * weights.of(name) for name in raw)
+        reward = sum(raw[name] * weights.of(name) for name in self.reward_agents)
         terminal = reached_goal or pending.decision.shutdown
         changes = {}
         if pending.state is not None:

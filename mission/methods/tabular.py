@@ -1,8 +1,9 @@
 """The paper's Fig. 13 comparison methods: on-policy Monte Carlo control and dynamic
 programming on a model estimated from experience.
 
-Both learn the goal-seeking decision (state (b1, b2, b3, rep), action: drive toward sector k)
-from the eq. 4 weighted reward, and move through the same Modifier (Rule I, Rule II at a fixed
+Both learn the goal-seeking decision (the goal agent's state, action: drive toward sector k)
+from the goal-seeking agent's own reward, start from the same innate values, explore on the
+core's schedule, and move through the same Modifier (Rule I, Rule II's cap on a configured
 speed level) as HuMAQ, so Fig. 13 compares learning rules, not sensing or speed control.
 
 - `MonteCarlo`: first-visit MC control with an epsilon-soft policy (Sutton & Barto §5.4):
@@ -20,8 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from companion.humaq.arbiters import PriorityArbiter
 from companion.humaq.config import HumaqConfig
-from companion.humaq.states import N_GOAL_STATES, Percepts
+from companion.humaq.learner import innate_prior
+from companion.humaq.states import Percepts, n_goal_states
 from companion.humaq.types import N_SECTORS, Observation
 from mission.methods.base import BaselinePolicy, Choice, _Pending
 
@@ -37,19 +40,28 @@ def _check_unit(name: str, value: float) -> float:
 class _GoalTabular(BaselinePolicy):
     """Epsilon-greedy over a Q table of goal states × rotations, through the Modifier."""
 
-    def __init__(
-        self, config: HumaqConfig, seed: int, gamma: float, epsilon: float, speed_level: int
-    ) -> None:
+    reward_agents = ("goal",)  # they learn where to go: from the goal-seeking agent's reward
+
+    def __init__(self, config: HumaqConfig, seed: int, gamma: float, speed_level: int) -> None:
         super().__init__(config, seed)
         self.gamma = _check_unit("gamma", gamma)
-        self.epsilon = _check_unit("epsilon", epsilon)
         levels = len(config.speed.levels_rpm)
         if not 0 <= speed_level < levels:
             raise ValueError(f"speed_level: expected 0..{levels - 1}, got {speed_level!r}")
         self.speed_level = speed_level
         lr = config.learning
-        self.q = self.rng.uniform(lr.init_low, lr.init_high, size=(N_GOAL_STATES, N_SECTORS))
+        self.q = self.rng.uniform(
+            lr.init_low, lr.init_high, size=(n_goal_states(config), N_SECTORS)
+        )
+        # the same innate values as HuMAQ's goal-seeking agent, so the comparison is of the
+        # learning rule, not of the starting point
+        self.q += innate_prior("goal", self.q.shape[0], PriorityArbiter(), config)
         self.q_initial = self.q.copy()
+
+    @property
+    def epsilon(self) -> float:
+        """The core's exploration schedule (HuMAQ's own), decaying across runs."""
+        return self.config.exploration.epsilon(self.runs_completed)
 
     def choose(self, obs: Observation, percepts: Percepts) -> Choice:
         state = percepts.goal
@@ -81,9 +93,8 @@ class _GoalTabular(BaselinePolicy):
 class MonteCarlo(_GoalTabular):
     """On-policy first-visit Monte Carlo control, epsilon-soft."""
 
-    def __init__(self, config: HumaqConfig, seed: int, gamma: float, epsilon: float,
-                 speed_level: int) -> None:  # fmt: skip
-        super().__init__(config, seed, gamma, epsilon, speed_level)
+    def __init__(self, config: HumaqConfig, seed: int, gamma: float, speed_level: int) -> None:
+        super().__init__(config, seed, gamma, speed_level)
         self.returns_sum = np.zeros_like(self.q)
         self.returns_n = np.zeros(self.q.shape, dtype=np.int64)
         self._episode: list[tuple[int, int, float]] = []
@@ -127,9 +138,9 @@ class MonteCarlo(_GoalTabular):
 class ModelDP(_GoalTabular):
     """Value iteration on the MDP estimated from every transition seen so far."""
 
-    def __init__(self, config: HumaqConfig, seed: int, gamma: float, epsilon: float,
-                 speed_level: int, theta: float, max_sweeps: int) -> None:  # fmt: skip
-        super().__init__(config, seed, gamma, epsilon, speed_level)
+    def __init__(self, config: HumaqConfig, seed: int, gamma: float, speed_level: int,
+                 theta: float, max_sweeps: int) -> None:  # fmt: skip
+        super().__init__(config, seed, gamma, speed_level)
         if theta <= 0 or max_sweeps < 1:
             raise ValueError(
                 f"dp: expected theta > 0 and max_sweeps >= 1, got {theta!r}, {max_sweeps!r}"

@@ -148,7 +148,9 @@ def test_dp_solves_its_model_and_mc_averages_returns() -> None:
 def test_bad_method_settings_are_clear_errors() -> None:
     with pytest.raises(ValueError, match=r"unknown method 'nope'"):
         build_policy("nope", {}, 0)
-    with pytest.raises(ValueError, match=r"\[methods.mc\].*missing \['epsilon'"):
-        build_policy("mc", {"gamma": 0.9, "speed_level": 2}, 0)
+    with pytest.raises(ValueError, match=r"\[methods.mc\].*missing \['speed_level'"):
+        build_policy("mc", {"gamma": 0.9}, 0)
+    with pytest.raises(ValueError, match=r"\[methods.mc\].*unknown \['epsilon'"):
+        build_policy("mc", {"gamma": 0.9, "speed_level": 2, "epsilon": 0.1}, 0)
     with pytest.raises(ValueError, match=r"phototaxis speed_level: expected 0\.\.4, got 9"):
         build_policy("phototaxis", {"speed_level": 9}, 0)
