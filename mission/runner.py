@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import time
+import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ from companion.controller import INTERRUPTED, run_mission
 from companion.humaq.types import Policy
 from companion.link import VirtualLink
 from mission.gc_pause import gc_paused
-from sitl.missions import Mission, load_mission
+from sitl.missions import Mission, MissionError, load_mission
 from sitl.virtual import VirtualSitl
 
 TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
@@ -48,6 +49,10 @@ class RunResult:
     run_dir: str
     # agent -> (entries increased, entries decreased) vs the trial's initial (set A) table
     q_changes: dict[str, tuple[int, int]] = field(default_factory=dict)
+    # the run's own update limit (the mission's, or a campaign's [runner.companion] override):
+    # the report counts a run that did not reach the goal at this many updates (censored).
+    # 0 = not known (an old record whose run directory and mission are gone).
+    update_limit: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """JSON-friendly dict (results.jsonl line)."""
@@ -60,9 +65,27 @@ class RunResult:
         """Inverse of `to_json`; a missing field is a clear error."""
         try:
             q = {k: (int(v[0]), int(v[1])) for k, v in data.get("q_changes", {}).items()}
-            return cls(**{**data, "q_changes": q})
+            limit = data.get("update_limit")
+            if limit is None:  # results.jsonl written before runs recorded their limit
+                limit = recorded_update_limit(data.get("run_dir", ""), data.get("mission", ""))
+            return cls(**{**data, "q_changes": q, "update_limit": int(limit)})
         except TypeError as exc:
             raise ValueError(f"run result: {exc} (got keys {sorted(data)})") from exc
+
+
+def recorded_update_limit(run_dir: str, mission: str) -> int:
+    """The update limit of a run recorded without one: its run directory's config.toml
+    ([run] max_updates, what the companion really used), else the mission's
+    [limits] max_updates if `mission` loads, else 0 (unknown)."""
+    try:
+        with (Path(run_dir) / "config.toml").open("rb") as f:
+            return int(tomllib.load(f)["run"]["max_updates"])
+    except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+        pass
+    try:
+        return int(load_mission(mission).limits.max_updates)
+    except (MissionError, OSError):
+        return 0
 
 
 def write_results(path: Path, results: list[RunResult]) -> None:
@@ -180,4 +203,5 @@ def run_once(
         final_distance_m=float(truth.lamp_distance_m),
         wall_s=wall,
         run_dir=str(run_dir),
+        update_limit=int(config.run.max_updates),
     )
