@@ -1,13 +1,20 @@
 """PNG figures like the paper's Figs. 10, 11 and 13, drawn headless (Agg) from report cells.
 
-Fig. 10: updates and time to goal per set (one line per method, 95% error bars).
+Fig. 10: updates, time to goal and the share of runs that reached it, per set (one line per
+method; updates are effective: unreached runs count at the update limit).
 Fig. 11: the goal-seeking agent's individual (per-set) change of Q entries.
-Fig. 13: learning time per iteration for every method side by side (the paper: MC and DP
-against HuMAQ).
+Fig. 13: learning time per set for every method side by side (the paper: MC and DP against
+HuMAQ).
+
+The figures stay right at any size: constrained layout with titles wrapped to the figure's
+width, error bars cut to what is possible (no fewer than 0 updates, no more than the update
+limit, success rates within [0, 1]) and sets labelled A, B, C… as in the tables.
 """
 
 from __future__ import annotations
 
+import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,18 +24,48 @@ matplotlib.use("Agg")  # headless: campaigns run on servers and in CI
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
-from mission.metrics import Cell, set_name
+from mission.metrics import Cell, Interval, set_name
 
 DPI = 110  # readable in a markdown viewer, small files
+TITLE_CHARS_PER_INCH = 11  # characters of a ~12 pt suptitle that fit in one inch of width
+SUBTITLE_CHARS_PER_INCH = 13  # the same for a 10 pt panel title
+PANEL_WIDTH_IN, PANEL_HEIGHT_IN = 3.4, 3.0  # one panel of a figure, inches
+MAX_COLUMNS = 4  # Fig. 13 panels per row
+DODGE = 0.04  # x shift between methods' markers (in sets): equal points stay visible
 
 
-def _errorbar(ax: plt.Axes, cell: Cell, attr: str) -> None:
-    ivs = [getattr(s, attr) for s in cell.sets]
-    x = np.arange(len(ivs))
-    y = np.array([iv.mean for iv in ivs])
-    err = np.nan_to_num(np.array([iv.half_width for iv in ivs]))
+def wrap_title(text: str, width_in: float, chars_per_inch: float) -> str:
+    """The title broken into lines that fit `width_in` inches (never cut off)."""
+    return "\n".join(textwrap.wrap(text, max(10, int(width_in * chars_per_inch))))
+
+
+def error_bounds(
+    ivs: Sequence[Interval], lowest: float = 0.0, highest: float = math.inf
+) -> tuple[np.ndarray, np.ndarray]:
+    """Means and matplotlib's (2, n) yerr of intervals cut to [lowest, highest]."""
+    y = np.array([iv.mean for iv in ivs], dtype=float)
+    bounds = np.array([iv.clipped(lowest, highest) for iv in ivs], dtype=float).reshape(-1, 2)
+    below = np.clip(np.nan_to_num(y - bounds[:, 0]), 0.0, None)
+    above = np.clip(np.nan_to_num(bounds[:, 1] - y), 0.0, None)
+    return y, np.vstack([below, above])
+
+
+def _errorbar(
+    ax: plt.Axes, cell: Cell, attr: str, highest: float = math.inf, shift: float = 0.0
+) -> None:
+    y, err = error_bounds([getattr(s, attr) for s in cell.sets], 0.0, highest)
+    x = np.arange(len(y)) + shift
     ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=cell.method)
+
+
+def _success_bar(ax: plt.Axes, cell: Cell, shift: float = 0.0) -> None:
+    y = np.array([s.success for s in cell.sets], dtype=float)
+    lo = np.array([s.success_ci[0] for s in cell.sets], dtype=float)
+    hi = np.array([s.success_ci[1] for s in cell.sets], dtype=float)
+    err = np.vstack([np.nan_to_num(y - lo), np.nan_to_num(hi - y)]).clip(0.0, None)
+    ax.errorbar(np.arange(len(y)) + shift, y, yerr=err, marker="o", capsize=3, label=cell.method)
 
 
 def _set_axis(ax: plt.Axes, n_sets: int) -> None:
@@ -37,23 +74,45 @@ def _set_axis(ax: plt.Axes, n_sets: int) -> None:
     ax.grid(alpha=0.3)
 
 
-def fig10(cells: Sequence[Cell], mission: str, path: Path) -> Path:
-    """Updates (left) and time (right) to goal per set, every method on `mission`."""
-    mine = [c for c in cells if c.mission == mission]
-    fig, (ax_u, ax_t) = plt.subplots(1, 2, figsize=(10, 4))
-    for c in mine:
-        _errorbar(ax_u, c, "updates")
-        _errorbar(ax_t, c, "time_s")
-    n = max(len(c.sets) for c in mine)
-    for ax, label in ((ax_u, "updates to goal"), (ax_t, "time to goal (s)")):
-        _set_axis(ax, n)
-        ax.set_ylabel(label)
-    ax_u.legend(fontsize=8)
-    fig.suptitle(f"Fig. 10 — {mission}: mean ± 95% CI over trials")
-    fig.tight_layout()
+def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
+
+
+def fig10_figure(cells: Sequence[Cell], mission: str, confidence: float = 0.95) -> Figure:
+    """Fig. 10's figure (not saved): updates, time and reached-goal share per set."""
+    mine = [c for c in cells if c.mission == mission]
+    limit = max(c.update_limit for c in mine) or math.inf
+    width = 3 * PANEL_WIDTH_IN
+    fig, (ax_u, ax_t, ax_s) = plt.subplots(
+        1, 3, figsize=(width, PANEL_HEIGHT_IN + 0.6), layout="constrained"
+    )
+    for i, c in enumerate(mine):
+        shift = DODGE * (i - (len(mine) - 1) / 2)
+        _errorbar(ax_u, c, "updates", float(c.update_limit or math.inf), shift)
+        _errorbar(ax_t, c, "time_s", shift=shift)
+        _success_bar(ax_s, c, shift)
+    n = max(len(c.sets) for c in mine)
+    for ax, label in ((ax_u, "updates to goal (unreached: the limit)"),
+                      (ax_t, "time (s, as run)"), (ax_s, "reached the goal")):  # fmt: skip
+        _set_axis(ax, n)
+        ax.set_ylabel(label)
+    if math.isfinite(limit):
+        ax_u.axhline(limit, color="grey", linestyle="--", linewidth=0.8, label="update limit")
+        ax_u.set_ylim(0, 1.05 * limit)
+    ax_t.set_ylim(bottom=0)
+    ax_s.set_ylim(-0.02, 1.02)
+    ax_u.legend(fontsize=8)
+    pct = f"{100 * confidence:g}%"
+    title = f"Fig. 10 — {mission}: mean ± {pct} CI over trials (reached: Wilson {pct} interval)"
+    fig.suptitle(wrap_title(title, width, TITLE_CHARS_PER_INCH))
+    return fig
+
+
+def fig10(cells: Sequence[Cell], mission: str, path: Path, confidence: float = 0.95) -> Path:
+    """Updates, time and reached-goal share per set, every method on `mission`."""
+    return _save(fig10_figure(cells, mission, confidence), path)
 
 
 def fig11(cells: Sequence[Cell], mission: str, agent: str, path: Path) -> Path | None:
@@ -61,7 +120,8 @@ def fig11(cells: Sequence[Cell], mission: str, agent: str, path: Path) -> Path |
     mine = [c for c in cells if c.mission == mission and agent in c.sets[0].q_increased]
     if not mine:
         return None
-    fig, ax = plt.subplots(figsize=(6, 4))
+    width = 2 * PANEL_WIDTH_IN
+    fig, ax = plt.subplots(figsize=(width, PANEL_HEIGHT_IN + 1.0), layout="constrained")
     for c in mine:
         totals = np.array([s.q_total[agent].mean for s in c.sets])
         individual = np.diff(totals, prepend=0.0)
@@ -69,44 +129,54 @@ def fig11(cells: Sequence[Cell], mission: str, agent: str, path: Path) -> Path |
     _set_axis(ax, max(len(c.sets) for c in mine))
     ax.set_ylabel(f"Q entries changed in the set ({agent})")
     ax.legend(fontsize=8)
-    ax.set_title(f"Fig. 11 — {mission}: per-set change of the {agent} agent's Q entries")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    title = f"Fig. 11 — {mission}: per-set change of the {agent} agent's Q entries"
+    ax.set_title(wrap_title(title, width, TITLE_CHARS_PER_INCH))
+    return _save(fig, path)
+
+
+def fig13_figure(cells: Sequence[Cell], mission: str) -> Figure:
+    """Fig. 13's figure (not saved): time per set, one panel per method."""
+    mine = [c for c in cells if c.mission == mission]  # in the report's order
+    cols = min(MAX_COLUMNS, len(mine))
+    rows = -(-len(mine) // cols)
+    width = PANEL_WIDTH_IN * cols
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(width, PANEL_HEIGHT_IN * rows + 0.6),
+        squeeze=False,
+        layout="constrained",
+    )
+    top = max(s.time_s.clipped(0.0, math.inf)[1] for c in mine for s in c.sets)
+    for ax, c in zip(axes.flat, mine, strict=False):
+        _errorbar(ax, c, "time_s")
+        ax.set_title(wrap_title(c.method, PANEL_WIDTH_IN, SUBTITLE_CHARS_PER_INCH), fontsize=10)
+        if math.isfinite(top) and top > 0:
+            ax.set_ylim(0, 1.05 * top)
+        _set_axis(ax, len(c.sets))
+        ax.set_xlabel("set")
+        ax.set_ylabel("time to goal (s)")
+    for ax in list(axes.flat)[len(mine) :]:
+        ax.set_visible(False)
+    title = f"Fig. 13 — {mission}: learning time per set, by method"
+    fig.suptitle(wrap_title(title, width, TITLE_CHARS_PER_INCH))
+    return fig
 
 
 def fig13(cells: Sequence[Cell], mission: str, path: Path) -> Path:
-    """Learning time vs iteration, one panel per method (the paper's MC / DP comparison)."""
-    mine = sorted((c for c in cells if c.mission == mission), key=lambda c: c.method)
-    cols = min(4, len(mine))
-    rows = -(-len(mine) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), squeeze=False)
-    top = max(s.time_s.mean + np.nan_to_num(s.time_s.half_width) for c in mine for s in c.sets)
-    for ax, c in zip(axes.flat, mine, strict=False):
-        _errorbar(ax, c, "time_s")
-        ax.set_title(c.method, fontsize=10)
-        ax.set_ylim(0, 1.05 * top)
-        ax.set_xticks(range(len(c.sets)), [str(k + 1) for k in range(len(c.sets))])
-        ax.set_xlabel("iteration (set)")
-        ax.set_ylabel("time to goal (s)")
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(mine) :]:
-        ax.set_visible(False)
-    fig.suptitle(f"Fig. 13 — {mission}: learning time per iteration, by method")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    """Learning time per set, one panel per method (the paper's MC / DP comparison)."""
+    return _save(fig13_figure(cells, mission), path)
 
 
-def all_plots(cells: Sequence[Cell], out_dir: Path, goal_agent: str = "goal") -> list[Path]:
+def all_plots(
+    cells: Sequence[Cell], out_dir: Path, goal_agent: str = "goal", confidence: float = 0.95
+) -> list[Path]:
     """Every figure for every mission in `cells`, written under out_dir/plots/."""
     plot_dir = out_dir / "plots"
     plot_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     for mission in sorted({c.mission for c in cells}):
-        paths.append(fig10(cells, mission, plot_dir / f"fig10_{mission}.png"))
+        paths.append(fig10(cells, mission, plot_dir / f"fig10_{mission}.png", confidence))
         p11 = fig11(cells, mission, goal_agent, plot_dir / f"fig11_{mission}.png")
         if p11 is not None:
             paths.append(p11)

@@ -1,9 +1,11 @@
 """The paper's tables from campaign results: DIR/report.md and one CSV per table.
 
 Every number is computed from the run results under DIR (results.jsonl of each mission ×
-method), never typed in. Runs that did not reach the goal count with the updates and time they
-used up to their limit (a censored value: the mean is then a lower bound of the true cost) and
-the success rate beside each mean says how many did.
+method), never typed in. Runs that did not reach the goal by ground truth count at their
+update limit (censored: `mission.metrics.effective_updates`), so a mean is a lower bound of the
+true cost; the median and the success rate (Wilson interval) stand beside it. Methods meet the
+same seeds, so they are compared paired by seed (`paired.csv`, the "Paired comparison" section),
+HuMAQ (`humaq`) against every other method present, the paper preset `humaq_paper` included.
 """
 
 from __future__ import annotations
@@ -17,9 +19,37 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mission.metrics import Cell, Interval, intervals_apart, set_name, summarize
+from mission.metrics import (
+    Cell,
+    Interval,
+    PairedDiff,
+    intervals_apart,
+    paired_comparisons,
+    set_name,
+    summarize,
+)
 from mission.plots import all_plots
 from mission.runner import RunResult
+
+REFERENCE_METHOD = "humaq"  # the method every other is compared against, paired by seed
+PAPER_METHOD = "humaq_paper"  # the paper's preset: compared against humaq like any method
+PHOTOTAXIS_METHOD = "phototaxis"  # the greedy rule that tells a trap mission from an easy one
+METHOD_NOTES = {PAPER_METHOD: "paper preset"}  # shown beside a method's name in tables
+
+
+def method_label(method: str) -> str:
+    """A method's name as tables show it: 'humaq_paper (paper preset)'."""
+    note = METHOD_NOTES.get(method)
+    return f"{method} ({note})" if note else method
+
+
+def method_order(settings: dict[str, Any]) -> dict[str, int]:
+    """Report order: campaign.all_methods, with humaq_paper right after humaq if not listed."""
+    names = list(settings["campaign"]["all_methods"])
+    if PAPER_METHOD not in names:
+        at = names.index(REFERENCE_METHOD) + 1 if REFERENCE_METHOD in names else len(names)
+        names.insert(at, PAPER_METHOD)
+    return {m: i for i, m in enumerate(names)}
 
 
 @dataclass(frozen=True)
@@ -38,22 +68,27 @@ def check_learning_targets(cells: Sequence[Cell], targets: dict[str, Any]) -> li
     ratio_max = float(targets["last_over_first_max"])
     min_trials = int(targets["min_trials"])
     by_key = {(c.mission, c.method): c for c in cells}
-    humaq = by_key.get((mission, "humaq"))
+    humaq = by_key.get((mission, REFERENCE_METHOD))
     checks: list[TargetCheck] = []
     if humaq is None:
         return [TargetCheck("learning", None, f"no `humaq` runs on `{mission}` in this report")]
     first, last = humaq.sets[0].updates, humaq.sets[-1].updates
-    ratio = last.mean / first.mean if first.mean else math.nan
+    last_name = humaq.last_name
     enough = humaq.trials >= min_trials
     note = "" if enough else f" (only {humaq.trials} trials; the target asks for ≥ {min_trials})"
-    checks.append(
-        TargetCheck(
-            f"{mission}: humaq set {set_name(len(humaq.sets) - 1)} ≤ {ratio_max} × set A",
-            (ratio <= ratio_max) if enough else None,
-            f"set A {first.format()} updates, set {set_name(len(humaq.sets) - 1)} "
-            f"{last.format()}: ratio {ratio:.2f}{note}",
+    name = f"{mission}: humaq last set ≤ {ratio_max} × set A"
+    ratio = humaq.last_over_first
+    if ratio is None:
+        checks.append(TargetCheck(name, None, "one set only: a last/first ratio needs ≥ 2 sets"))
+    else:
+        checks.append(
+            TargetCheck(
+                f"{mission}: humaq set {last_name} ≤ {ratio_max} × set A",
+                (ratio.value <= ratio_max) if enough and not math.isnan(ratio.value) else None,
+                f"set A {first.format()} updates, set {last_name} {last.format()}: "
+                f"{last_name}/A {ratio.format()}{note}",
+            )
         )
-    )
     base = by_key.get((mission, baseline))
     if base is None:
         checks.append(TargetCheck(f"{mission}: humaq below {baseline}", None, "no baseline runs"))
@@ -68,6 +103,135 @@ def check_learning_targets(cells: Sequence[Cell], targets: dict[str, Any]) -> li
             )
         )
     return checks
+
+
+def _find_paired(
+    paired: Sequence[PairedDiff], mission: str, method: str, set_index: int
+) -> PairedDiff | None:
+    for d in paired:
+        if (d.mission, d.method, d.set_index) == (mission, method, set_index):
+            return d
+    return None
+
+
+def check_learner_targets(
+    cells: Sequence[Cell], paired: Sequence[PairedDiff], settings: dict[str, Any]
+) -> list[TargetCheck]:
+    """Issue "learner"'s targets for `humaq` at the last set, on every mission it ran:
+    last ≤ first; ≥ target_reached_min reached; against phototaxis where phototaxis reaches
+    the goal (≤ target_vs_phototaxis_max × its mean), against `fresh` paired by seed where
+    phototaxis is trapped; and last ≤ target_last_over_first_max × first on the learning
+    mission. Judged only with ≥ [targets] min_trials trials; the numbers are always shown."""
+    camp, targets = settings["campaign"], settings["targets"]
+    min_trials = int(targets["min_trials"])
+    reached_min = float(camp["target_reached_min"])
+    photo_max = float(camp["target_vs_phototaxis_max"])
+    ratio_max = float(camp["target_last_over_first_max"])
+    baseline = targets["baseline_method"]
+    confidence = float(camp["confidence"])
+    by_key = {(c.mission, c.method): c for c in cells}
+    mine = [c for c in cells if c.method == REFERENCE_METHOD]
+    if not mine:
+        return [TargetCheck("learner targets", None, "no `humaq` runs in this report")]
+    checks: list[TargetCheck] = []
+    for h in mine:
+        m, k, last_name = h.mission, len(h.sets) - 1, h.last_name
+        first, last = h.sets[0], h.sets[-1]
+        enough = h.trials >= min_trials
+        note = "" if enough else f" (only {h.trials} trials; the target asks for ≥ {min_trials})"
+
+        def judged(ok: bool, enough: bool = enough) -> bool | None:
+            return ok if enough else None
+
+        if k == 0:
+            checks.append(
+                TargetCheck(f"{m}: humaq last set ≤ set A", None, "one set only: needs ≥ 2 sets")
+            )
+        else:
+            checks.append(
+                TargetCheck(
+                    f"{m}: humaq set {last_name} mean ≤ set A mean",
+                    judged(last.updates.mean <= first.updates.mean),
+                    f"set A {first.format_updates()}, set {last_name} {last.format_updates()} "
+                    f"updates{note}",
+                )
+            )
+        checks.append(
+            TargetCheck(
+                f"{m}: humaq reached the goal in ≥ {100 * reached_min:.0f}% of set {last_name}",
+                judged(last.success >= reached_min),
+                f"{last.format_reached()} (Wilson {_pct(confidence)}){note}",
+            )
+        )
+        photo = by_key.get((m, PHOTOTAXIS_METHOD))
+        if photo is None:
+            checks.append(TargetCheck(f"{m}: humaq against phototaxis", None, "no phototaxis runs"))
+        else:
+            p_set = photo.sets[min(k, len(photo.sets) - 1)]
+            if p_set.success >= reached_min:
+                limit = photo_max * p_set.updates.mean
+                checks.append(
+                    TargetCheck(
+                        f"{m}: phototaxis reaches the goal, so humaq set {last_name} mean "
+                        f"≤ {photo_max:g} × phototaxis's",
+                        judged(last.updates.mean <= limit),
+                        f"humaq {last.updates.format()} vs phototaxis "
+                        f"{p_set.updates.format()} (reached {p_set.format_reached()}): "
+                        f"limit {limit:.1f}{note}",
+                    )
+                )
+            else:
+                checks.append(_trapped_check(m, k, paired, baseline, p_set.format_reached(),
+                                             enough, note))  # fmt: skip
+        if m == targets["learning_mission"]:
+            ratio = h.last_over_first
+            name = f"{m}: humaq set {last_name} ≤ {ratio_max:g} × set A"
+            if ratio is None or math.isnan(ratio.value):
+                why = "one set only: needs ≥ 2 sets" if ratio is None else ratio.format()
+                checks.append(TargetCheck(name, None, why))
+            else:
+                checks.append(
+                    TargetCheck(
+                        name,
+                        judged(ratio.value <= ratio_max),
+                        f"set A {first.updates.format()}, set {last_name} "
+                        f"{last.updates.format()}: {last_name}/A {ratio.format()} "
+                        f"(paired bootstrap {_pct(confidence)}){note}",
+                    )
+                )
+    return checks
+
+
+def _pct(confidence: float) -> str:
+    return f"{100 * confidence:g}% CI"
+
+
+def _trapped_check(
+    mission: str,
+    set_index: int,
+    paired: Sequence[PairedDiff],
+    baseline: str,
+    photo_reached: str,
+    enough: bool,
+    note: str,
+) -> TargetCheck:
+    """Where phototaxis is trapped: humaq below `fresh` at the last set, paired by seed,
+    the interval of the mean difference below 0."""
+    name = (
+        f"{mission}: phototaxis trapped (reached {photo_reached}), so humaq below `{baseline}` "
+        f"at set {set_name(set_index)}, paired by seed"
+    )
+    d = _find_paired(paired, mission, baseline, set_index)
+    if d is None or d.n == 0:
+        return TargetCheck(name, None, f"no `{baseline}` runs paired with humaq at this set")
+    significant = d.n >= 2 and d.mean < 0 and d.high < 0
+    verdict = "" if significant else "; not significant"
+    return TargetCheck(
+        name,
+        significant if enough else None,
+        f"humaq − {baseline} {d.format_diff()} updates, Wilcoxon p {d.format_p()}, "
+        f"{d.n} pairs{verdict}{note}",
+    )
 
 
 def _fmt_speed(mu: float | None) -> str:
@@ -91,16 +255,38 @@ def _ci(iv: Interval) -> float:
     return iv.half_width
 
 
-def write_csvs(cells: Sequence[Cell], out_dir: Path) -> list[Path]:
-    """updates_time.csv (VII, X), q_changes.csv (VIII, IX, XI, XII), convergence.csv (XIII)."""
-    paths = [out_dir / n for n in ("updates_time.csv", "q_changes.csv", "convergence.csv")]
+def _num(x: float | None) -> float | str:
+    """A CSV cell: '' for a missing or NaN number."""
+    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else x
+
+
+def _bounds(iv: Interval, limit: int) -> tuple[float | str, float | str]:
+    """The interval's ends within [0, limit] (no limit on record: [0, ∞))."""
+    lo, hi = iv.clipped(0.0, float(limit) if limit else math.inf)
+    return (_num(lo), _num(hi))
+
+
+def write_csvs(
+    cells: Sequence[Cell], out_dir: Path, paired: Sequence[PairedDiff] = ()
+) -> list[Path]:
+    """updates_time.csv (VII, X), q_changes.csv (VIII, IX, XI, XII), convergence.csv (XIII),
+    paired.csv (reference − method per set, by seed) and last_over_first.csv (E/A ratios).
+    Updates are effective (censored at the update limit); sets are named A, B, C…"""
+    names = ("updates_time.csv", "q_changes.csv", "convergence.csv", "paired.csv",
+             "last_over_first.csv")  # fmt: skip
+    paths = [out_dir / n for n in names]
     _write_csv(
         paths[0],
-        ["mission", "method", "set", "trials", "updates_mean", "updates_ci95", "time_mean_s",
-         "time_ci95_s", "success_rate", "contacts_mean"],
+        ["mission", "method", "set", "trials", "updates_mean", "updates_ci95", "updates_ci_low",
+         "updates_ci_high", "updates_median", "update_limit", "censored_runs", "time_mean_s",
+         "time_ci95_s", "success_rate", "reached", "runs", "success_ci_low", "success_ci_high",
+         "contacts_mean"],
         (
-            [c.mission, c.method, set_name(k), s.updates.n, s.updates.mean, _ci(s.updates),
-             s.time_s.mean, _ci(s.time_s), s.success, s.contacts.mean]
+            [c.mission, c.method, set_name(k), s.updates.n, s.updates.mean, _num(_ci(s.updates)),
+             *_bounds(s.updates, c.update_limit), s.median_updates, c.update_limit or "",
+             s.censored, s.time_s.mean,
+             _num(_ci(s.time_s)), s.success, s.reached, s.runs, _num(s.success_ci[0]),
+             _num(s.success_ci[1]), s.contacts.mean]
             for c in cells
             for k, s in enumerate(c.sets)
         ),
@@ -128,20 +314,48 @@ def write_csvs(cells: Sequence[Cell], out_dir: Path) -> list[Path]:
             for k, mu in enumerate(c.speeds_of_mean)
         ),
     )  # fmt: skip
+    _write_csv(
+        paths[3],
+        ["mission", "reference", "method", "set", "n_pairs", "diff_mean", "diff_ci_low",
+         "diff_ci_high", "wilcoxon_p", "note", "pairs_dropped_seed_mismatch"],
+        (
+            [d.mission, d.reference, d.method, set_name(d.set_index), d.n, _num(d.mean),
+             _num(d.low), _num(d.high), _num(d.wilcoxon_p), d.note, d.dropped]
+            for d in paired
+        ),
+    )  # fmt: skip
+    _write_csv(
+        paths[4],
+        ["mission", "method", "first_set", "last_set", "trials", "ratio_of_means", "ci_low",
+         "ci_high", "note"],
+        (
+            [c.mission, c.method, "A", c.last_name, r.n, _num(r.value), _num(r.low),
+             _num(r.high), r.note]
+            for c in cells
+            if (r := c.last_over_first) is not None
+        ),
+    )  # fmt: skip
     return paths
 
 
 def _updates_section(cells: Sequence[Cell]) -> list[str]:
-    lines = ["## Updates and time to goal per set (Tables VII, X)", ""]
+    lines = [
+        "## Updates and time to goal per set (Tables VII, X)",
+        "",
+        "Updates: mean ± t half-width (median), unreached runs counted at the update limit. "
+        "Time: as run (a run stopped early keeps its short time). Reached: runs at the goal, "
+        "with the Wilson interval.",
+        "",
+    ]
     for c in cells:
-        names = [set_name(k) for k in range(len(c.sets))]
-        lines += [f"### {c.mission} — {c.method} ({c.trials} trials)", ""]
+        lines += [f"### {c.mission} — {method_label(c.method)} ({c.trials} trials)", ""]
         lines += _md_table(
-            ["", *(f"Set {n}" for n in names)],
+            ["", *(f"Set {n}" for n in c.set_names)],
             [
-                ["Updates", *(s.updates.format() for s in c.sets)],
+                ["Updates", *(s.format_updates() for s in c.sets)],
                 ["Time (s)", *(s.time_s.format(0) for s in c.sets)],
-                ["Reached goal", *(f"{100 * s.success:.0f}%" for s in c.sets)],
+                ["Reached goal", *(s.format_reached() for s in c.sets)],
+                ["Counted at the limit", *(str(s.censored) for s in c.sets)],
                 ["Contacts", *(s.contacts.format() for s in c.sets)],
             ],
         )
@@ -160,9 +374,9 @@ def _q_section(cells: Sequence[Cell]) -> list[str]:
         if not agents:
             continue
         for a in agents:
-            lines += [f"### {c.mission} — {c.method} — agent `{a}`", ""]
+            lines += [f"### {c.mission} — {method_label(c.method)} — agent `{a}`", ""]
             lines += _md_table(
-                ["", *(f"Set {set_name(k)}" for k in range(len(c.sets)))],
+                ["", *(f"Set {n}" for n in c.set_names)],
                 [
                     ["Value increased", *(s.q_increased[a].format() for s in c.sets)],
                     ["Value decreased", *(s.q_decreased[a].format() for s in c.sets)],
@@ -183,33 +397,138 @@ def _convergence_section(cells: Sequence[Cell]) -> list[str]:
     n = max(len(c.sets) for c in cells)
     rows = []
     for c in cells:
-        rows.append([f"{c.mission} — {c.method} (of mean)", *map(_fmt_speed, c.speeds_of_mean)])
-        rows.append(
-            [f"{c.mission} — {c.method} (per trial)", *(iv.format(2) for iv in c.speeds_per_trial)]
-        )
+        label = f"{c.mission} — {method_label(c.method)}"
+        pad = ["–"] * (n - len(c.sets))
+        rows.append([f"{label} (of mean)", *map(_fmt_speed, c.speeds_of_mean), *pad])
+        rows.append([f"{label} (per trial)", *(iv.format(2) for iv in c.speeds_per_trial), *pad])
     return lines + _md_table(["", *(f"Set {set_name(k)}" for k in range(n))], rows)
 
 
 def _methods_section(cells: Sequence[Cell]) -> list[str]:
+    """One row per mission × method: set A, the last set, and (≥ 2 sets) their ratio."""
     lines = ["## Method comparison", ""]
+    multi = any(len(c.sets) > 1 for c in cells)
+    lasts = {c.last_name for c in cells}
+    last = lasts.pop() if len(lasts) == 1 else "last"
     rows = []
-    for c in sorted(cells, key=lambda c: (c.mission, c.method)):
-        first, last = c.sets[0], c.sets[-1]
-        ratio = last.updates.mean / first.updates.mean if first.updates.mean else math.nan
-        rows.append(
-            [c.mission, c.method, str(c.trials), first.updates.format(), last.updates.format(),
-             f"{ratio:.2f}", last.time_s.format(0), f"{100 * last.success:.0f}%",
-             last.contacts.format()]
+    for c in cells:
+        first, end = c.sets[0], c.sets[-1]
+        tag = "" if last != "last" else f" ({c.last_name})"
+        row = [c.mission, method_label(c.method), str(c.trials)]
+        if multi:
+            ratio = c.last_over_first
+            row += [first.format_updates(), end.format_updates() + tag,
+                    "–" if ratio is None else ratio.format()]  # fmt: skip
+        else:
+            row.append(end.format_updates())
+        row += [end.time_s.format(0), end.format_reached(), end.contacts.format()]
+        rows.append(row)
+    if multi:
+        header = ["mission", "method", "trials", "updates A", f"updates {last}",
+                  f"{last}/A (bootstrap CI)"]  # fmt: skip
+    else:
+        header = ["mission", "method", "trials", "updates A"]
+    header += [f"time {last} (s)", f"reached goal ({last})", f"contacts ({last})"]
+    note = [
+        "Updates: mean ± t half-width (median), unreached runs counted at the update limit.",
+        "",
+    ]
+    if not multi:
+        note += ["One set only: no last/first ratio (it needs ≥ 2 sets).", ""]
+    return lines + note + _md_table(header, rows)
+
+
+def _paired_section(
+    cells: Sequence[Cell], paired: Sequence[PairedDiff], settings: dict[str, Any]
+) -> list[str]:
+    """Per mission: every method at the reference's last set beside HuMAQ − method by seed;
+    the same differences at every set; each method's last/first ratio."""
+    camp = settings["campaign"]
+    conf = float(camp["confidence"])
+    pct = f"{100 * conf:g}%"
+    lines = [
+        f"## Paired comparison (HuMAQ = `{REFERENCE_METHOD}` − each method, same seeds)",
+        "",
+        "Every method meets the same worlds: trial t, set s has the same simulator and policy "
+        "seeds for every method, so each trial is a pair. A difference is HuMAQ's effective "
+        "updates minus the method's in the same trial and set (negative: HuMAQ needed fewer); "
+        f"unreached runs count at the update limit. Shown: the mean difference with its {pct} t "
+        "interval, and the two-sided Wilcoxon signed-rank p (zero differences dropped; 'n/a' "
+        "with fewer than 2 pairs or when every difference is 0, e.g. set A of methods that "
+        f"start alike). `{PAPER_METHOD}` is the paper's preset, compared like any other method.",
+        "",
+    ]
+    missions = sorted({c.mission for c in cells})
+    for m in missions:
+        mine = [c for c in cells if c.mission == m]
+        ref = next((c for c in mine if c.method == REFERENCE_METHOD), None)
+        k = len(ref.sets) - 1 if ref is not None else max(len(c.sets) for c in mine) - 1
+        last = set_name(k)
+        lines += [f"### {m} — set {last}", ""]
+        rows = []
+        for c in mine:
+            s = c.sets[k] if k < len(c.sets) else None
+            d = _find_paired(paired, m, c.method, k)
+            if c.method == REFERENCE_METHOD:
+                diff, p, n = "—", "—", str(s.runs if s else 0)
+            elif ref is None:
+                diff, p, n = f"no `{REFERENCE_METHOD}` runs", "n/a", "0"
+            elif d is None:
+                diff, p, n = f"no set {last}", "n/a", "0"
+            else:
+                diff, p, n = d.format_diff(), d.format_p(), str(d.n)
+                if d.dropped:
+                    n += f" ({d.dropped} dropped: other seeds)"
+            rows.append(
+                [method_label(c.method), s.format_updates() if s else f"no set {last}",
+                 s.format_reached() if s else "–", diff, p, n]
+            )  # fmt: skip
+        lines += _md_table(
+            ["method", f"set {last} mean ± h (median)", f"reached (Wilson {pct} CI)",
+             f"HuMAQ − method ({pct} CI)", "Wilcoxon p", "n pairs"],
+            rows,
         )  # fmt: skip
-    header = ["mission", "method", "trials", "updates A", "updates last", "last/A",
-              "time last (s)", "reached goal (last)", "contacts (last)"]  # fmt: skip
-    return lines + _md_table(header, rows)
+        mine_d = [d for d in paired if d.mission == m]
+        if ref is not None and len(ref.sets) > 1 and mine_d:
+            lines += [f"HuMAQ − method by set ({pct} CI; Wilcoxon p):", ""]
+            others = [c for c in mine if c.method != REFERENCE_METHOD]
+            by_set_rows = []
+            for c in others:
+                cells_txt = []
+                for j in range(len(ref.sets)):
+                    d = _find_paired(paired, m, c.method, j)
+                    cells_txt.append("–" if d is None else f"{d.format_diff()}; p {d.format_p()}")
+                by_set_rows.append([method_label(c.method), *cells_txt])
+            lines += _md_table(
+                ["method", *(f"Set {set_name(j)}" for j in range(len(ref.sets)))], by_set_rows
+            )
+        ratios = [c for c in mine if c.last_over_first is not None]
+        if ratios:
+            lines += [
+                f"Last set / set A, ratio of mean updates, paired bootstrap {pct} interval "
+                f"(trials resampled with replacement, {int(camp['bootstrap_resamples'])} "
+                f"resamples, numpy Generator seed {int(camp['bootstrap_seed'])}):",
+                "",
+            ]
+            lines += _md_table(
+                ["method", "set A mean", "last set mean", "last/A [CI]", "trials"],
+                [
+                    [method_label(c.method), c.sets[0].updates.format(),
+                     f"{c.sets[-1].updates.format()} ({c.last_name})",
+                     c.last_over_first.format(), str(c.last_over_first.n)]
+                    for c in ratios
+                    if c.last_over_first is not None
+                ],
+            )  # fmt: skip
+        else:
+            lines += ["One set only: no last/first ratio (it needs ≥ 2 sets).", ""]
+    return lines
 
 
 def _targets_section(checks: Sequence[TargetCheck]) -> list[str]:
     lines = ["## Targets", ""]
     for chk in checks:
-        verdict = {True: "MET", False: "FALLS SHORT", None: "NOT JUDGED"}[chk.met]
+        verdict = {True: "MET", False: "MISSED", None: "NOT JUDGED"}[chk.met]
         lines.append(f"- **{verdict}** — {chk.name}: {chk.detail}")
     return [*lines, ""]
 
@@ -254,7 +573,8 @@ def _shortfalls(cells: Sequence[Cell], checks: Sequence[TargetCheck] = ()) -> li
         if last.success < 1.0:
             notes.append(
                 f"- {c.mission} / {c.method}: only {100 * last.success:.0f}% of the last set's "
-                "runs reached the goal (failed runs count at their limit)."
+                f"runs reached the goal ({last.format_reached()}; the others count at the "
+                "update limit)."
             )
         if len(c.sets) > 1 and not (last.updates.mean < first.updates.mean):
             notes.append(
@@ -263,8 +583,8 @@ def _shortfalls(cells: Sequence[Cell], checks: Sequence[TargetCheck] = ()) -> li
             )
     by_key = {(c.mission, c.method): c for c in cells}
     for (mission, method), c in by_key.items():
-        photo = by_key.get((mission, "phototaxis"))
-        if method != "humaq" or photo is None:
+        photo = by_key.get((mission, PHOTOTAXIS_METHOD))
+        if method != REFERENCE_METHOD or photo is None:
             continue
         h_last, p_last = c.sets[-1].updates, photo.sets[-1].updates
         if p_last.mean <= h_last.mean:
@@ -284,16 +604,38 @@ def render_report(
     plots: Sequence[Path],
     out_dir: Path,
     throughput_lines: Sequence[str],
+    paired_lines: Sequence[str] = (),
+    confidence: float = 0.95,
 ) -> str:
     """The whole report.md text."""
+    pct = f"{100 * confidence:g}%"
+    limits = sorted({(c.mission, c.update_limit) for c in cells})
+    unknown = [m for m, lim in limits if lim == 0]
     lines = ["# HuMAQ campaign report", ""]
     lines += [
-        "Mean ± 95% t-interval half-width over trials. Success is judged by ground truth "
-        "(distance to the lamp ≤ the mission's goal radius).",
+        f"Mean ± {pct} t-interval half-width over trials, median beside it. Success is judged "
+        "by ground truth (distance to the lamp ≤ the mission's goal radius), with Wilson "
+        f"{pct} intervals.",
+        "",
+        "**Censoring: every run that did not reach the goal counts at its update limit**, "
+        "whatever stopped it (the update limit, the time limit, hunger, or a goal the "
+        "companion believed it had reached but had not): the updates in every table, CSV and "
+        "figure are these effective updates, so a mean is a lower bound of the true cost. "
+        "Update limits: "
+        + ", ".join(f"{m} {lim}" if lim else f"{m} unknown" for m, lim in limits)
+        + ".",
         "",
     ]
+    if unknown:
+        lines += [
+            f"No update limit is on record for {', '.join(unknown)} (old results whose run "
+            "directories and missions are gone): their unreached runs count at their own "
+            "length.",
+            "",
+        ]
     lines += _targets_section(checks)
     lines += _methods_section(cells)
+    lines += paired_lines
     lines += _updates_section(cells)
     lines += _q_section(cells)
     lines += _convergence_section(cells)
@@ -346,23 +688,45 @@ def _settings_lines(out_dir: Path) -> list[str]:
     return lines
 
 
+def report_cells(results: Sequence[RunResult], settings: dict[str, Any]) -> list[Cell]:
+    """summarize() with the campaign's confidence and bootstrap settings, in report order
+    (mission, then campaign.all_methods with humaq_paper after humaq, then by name)."""
+    camp = settings["campaign"]
+    order = method_order(settings)
+    cells = summarize(
+        results,
+        float(camp["confidence"]),
+        int(camp["bootstrap_resamples"]),
+        int(camp["bootstrap_seed"]),
+    )
+    return sorted(cells, key=lambda c: (c.mission, order.get(c.method, len(order)), c.method))
+
+
 def build_report(
     out_dir: Path, results: Sequence[RunResult], settings: dict[str, Any], plots: bool = True
 ) -> Path:
     """Write DIR/report.md, the CSVs and (optionally) the PNG plots; return report.md."""
     out_dir = Path(out_dir)
     confidence = float(settings["campaign"]["confidence"])
-    order = {m: i for i, m in enumerate(settings["campaign"]["all_methods"])}
-    cells = sorted(
-        summarize(results, confidence), key=lambda c: (c.mission, order.get(c.method, 99))
-    )
+    cells = report_cells(results, settings)
+    paired = paired_comparisons(results, REFERENCE_METHOD, confidence)
     checks = check_learning_targets(cells, settings["targets"])
-    write_csvs(cells, out_dir)
-    figures = all_plots(cells, out_dir) if plots else []
+    checks += check_learner_targets(cells, paired, settings)
+    write_csvs(cells, out_dir, paired)
+    figures = all_plots(cells, out_dir, confidence=confidence) if plots else []
     throughput = _throughput_section(
         results, float(settings["targets"]["sim_s_per_wall_s_per_worker"])
     )
-    text = render_report(cells, checks, _settings_lines(out_dir), figures, out_dir, throughput)
+    text = render_report(
+        cells,
+        checks,
+        _settings_lines(out_dir),
+        figures,
+        out_dir,
+        throughput,
+        _paired_section(cells, paired, settings),
+        confidence,
+    )
     path = out_dir / "report.md"
     path.write_text(text, encoding="utf-8")
     return path

@@ -30,6 +30,7 @@ def _run(method: str, trial: int, s: int, updates: int, reached: bool = True) ->
         wall_s=0.1,
         run_dir=f"indoor/{method}/trial-{trial:03d}/set-{'ABC'[s]}",
         q_changes={"goal": (10 * (s + 1), 2), "obstacle": (3, s)},
+        update_limit=200,
     )
 
 
@@ -66,25 +67,36 @@ def test_learning_targets_verdicts() -> None:
     targets = {**default_settings()["targets"], "min_trials": 2}
     checks = check_learning_targets(summarize(_results()), targets)
     assert [c.met for c in checks] == [True, True]
-    assert "ratio 0.48" in checks[0].detail
+    assert "C/A 0.48 [" in checks[0].detail
     not_enough = check_learning_targets(summarize(_results()), default_settings()["targets"])
     assert [c.met for c in not_enough] == [None, None]
     assert "only 2 trials" in not_enough[0].detail
 
 
 def test_build_report_writes_tables_csvs_and_plots(tmp_path) -> None:
-    results = _results() + [_run("fresh", 2, s, 200, reached=False) for s in range(3)]
+    # fresh trial 2 stops on a false goal after 20 updates in every set
+    results = _results() + [_run("fresh", 2, s, 20, reached=False) for s in range(3)]
     report = build_report(tmp_path, results, default_settings(), plots=True)
     text = report.read_text()
-    assert "| Updates | 61.0 ± 12.7 | 41.0 ± 12.7 | 29.0 ± 12.7 |" in text
+    assert (
+        "| Updates | 61.0 ± 12.7 (median 61.0) | 41.0 ± 12.7 (median 41.0) "
+        "| 29.0 ± 12.7 (median 29.0) |"
+    ) in text
     assert "Table XIII" in text and "0.38" in text
-    assert "FALLS SHORT" not in text  # not judged with 2-3 trials: says so instead
+    assert "MISSED" not in text  # not judged with 2-3 trials: says so instead
     assert "NOT JUDGED" in text
     assert "indoor / fresh: only 67% of the last set's runs reached the goal" in text
+    assert "counts at its update limit" in text
     with (tmp_path / "updates_time.csv").open() as f:
         rows = list(csv.DictReader(f))
     row = next(r for r in rows if r["method"] == "humaq" and r["set"] == "C")
     assert float(row["updates_mean"]) == 29.0 and row["trials"] == "2"
+    fresh_c = next(r for r in rows if r["method"] == "fresh" and r["set"] == "C")
+    # fresh trial 2 never reached the goal: counted at the limit (200), not at its updates
+    assert float(fresh_c["updates_mean"]) == pytest.approx((59 + 61 + 200) / 3)
+    assert fresh_c["censored_runs"] == "1" and fresh_c["update_limit"] == "200"
+    assert float(fresh_c["updates_ci_low"]) >= 0.0
+    assert float(fresh_c["updates_ci_high"]) <= 200.0
     for name in ("fig10_indoor.png", "fig11_indoor.png", "fig13_indoor.png"):
         png = tmp_path / "plots" / name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
