@@ -7,8 +7,13 @@
 Every run's record lands under DIR/<mission>/<method>/trial-NNN/set-X/, the per-run results
 in DIR/<mission>/<method>/results.jsonl, and the report (tables, CSVs, plots) is rebuilt from
 everything under DIR after each campaign. With --json the last stdout line is one JSON
-object: the summary of the first mission × method, plus `campaigns` (all of them) and
-`report` (the report's path).
+object (`mission.campaign.summary_json`), one entry per mission × method, nothing repeated:
+
+    {"confidence": 0.95, "reference": "humaq", "report": "DIR/report.md",
+     "missions": {"indoor": {"methods": {"humaq": {"trials": 20, "sets": 5,
+                                                   "set_names": ["A", ..., "E"], ...}}}},
+     "paired": [{"mission": "indoor", "reference": "humaq", "method": "fresh", "set": "E",
+                 "n_pairs": 20, "diff_mean": ..., "diff_ci_low": ..., "wilcoxon_p": ...}]}
 """
 
 from __future__ import annotations
@@ -63,7 +68,17 @@ def _parser(defaults: dict[str, Any]) -> argparse.ArgumentParser:
         help="keep trials DIR already finished with the same settings; run the rest",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="last stdout line: one JSON object {confidence, reference, report, missions: "
+        "{MISSION: {methods: {METHOD: {trials, sets, set_names, update_limit, updates_mean, "
+        "updates_ci95, updates_median, censored_runs, time_mean_s, time_ci95_s, success_rate, "
+        "success_ci, reached, runs, contacts_mean, last_over_first}}}}, paired: [{mission, "
+        "reference, method, set, n_pairs, diff_mean, diff_ci_low, diff_ci_high, wilcoxon_p, "
+        "note, pairs_dropped}]}; per-set lists run A, B, C...; updates count unreached runs "
+        "at the update limit; NaN is null",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -117,13 +132,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"humaq campaign: {exc}", file=sys.stderr)
         return 2
     args = _parser(settings).parse_args(argv)
-    from mission.report import build_report  # matplotlib: only once arguments are good
+    from mission.report import build_report, method_order  # matplotlib: once arguments are good
 
     try:
         t0 = time.perf_counter()
         if args.report_only:
             results = load_campaign_results(args.out)
-            order = {m: i for i, m in enumerate(settings["campaign"]["all_methods"])}
+            order = method_order(settings)
             pairs = sorted({(r.mission, r.method) for r in results},
                            key=lambda p: (p[0], order.get(p[1], len(order))))  # fmt: skip
         else:
@@ -135,18 +150,17 @@ def main(argv: list[str] | None = None) -> int:
     except CampaignError as exc:
         print(f"humaq campaign: {exc}", file=sys.stderr)
         return 2
-    confidence = float(settings["campaign"]["confidence"])
-    summaries = [summary_json(results, m, k, confidence) for m, k in pairs]
-    for s in summaries:
-        print(
-            f"{s['mission']}/{s['method']}: {s['trials']} trials, updates per set "
-            + ", ".join(f"{u:.1f}" for u in s["updates_mean"])
-            + f"; success at last set {100 * s['success_rate'][-1]:.0f}%"
-        )
+    summary = summary_json(results, settings, pairs, report)
+    for mission, entry in summary["missions"].items():
+        for method, s in entry["methods"].items():
+            print(
+                f"{mission}/{method}: {s['trials']} trials, updates per set "
+                + ", ".join("–" if u is None else f"{u:.1f}" for u in s["updates_mean"])
+                + f"; reached at last set {s['reached'][-1]}/{s['runs'][-1]}"
+            )
     print(f"report: {report} ({time.perf_counter() - t0:.1f} s)")
     if args.json:
-        out = {**summaries[0], "campaigns": summaries, "report": str(report)}
-        print(json.dumps(out))
+        print(json.dumps(summary))
     return 0
 
 

@@ -52,12 +52,24 @@ def test_cli_small_campaign_with_json(tmp_path: Path) -> None:
                     "--quiet")  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
-    for key in ("mission", "method", "sets", "trials", "updates_mean", "updates_ci95",
-                "time_mean_s", "success_rate"):  # fmt: skip
-        assert key in summary
-    assert (summary["mission"], summary["method"], summary["sets"]) == ("indoor", "humaq", 2)
-    assert len(summary["updates_mean"]) == 2 and summary["trials"] == 2
-    assert {c["method"] for c in summary["campaigns"]} == {"humaq", "phototaxis"}
+    # the documented shape (--json help): one entry per mission × method, nothing repeated
+    assert set(summary) == {"confidence", "reference", "report", "missions", "paired"}
+    assert list(summary["missions"]) == ["indoor"]
+    methods = summary["missions"]["indoor"]["methods"]
+    assert list(methods) == ["humaq", "phototaxis"]
+    for m in methods.values():
+        for key in ("trials", "sets", "set_names", "update_limit", "updates_mean",
+                    "updates_ci95", "updates_median", "censored_runs", "time_mean_s",
+                    "success_rate", "success_ci", "last_over_first"):  # fmt: skip
+            assert key in m
+        assert (m["sets"], m["trials"], m["set_names"]) == (2, 2, ["A", "B"])
+        assert len(m["updates_mean"]) == 2
+    assert [(p["method"], p["set"]) for p in summary["paired"]] == [
+        ("phototaxis", "A"),
+        ("phototaxis", "B"),
+    ]
+    assert all(p["reference"] == "humaq" and p["n_pairs"] == 2 for p in summary["paired"])
+    assert summary["report"] == str(out / "report.md")
     for method in ("humaq", "phototaxis"):
         for trial in range(2):
             for set_name in "AB":
@@ -65,6 +77,7 @@ def test_cli_small_campaign_with_json(tmp_path: Path) -> None:
                 assert (run / "run.json").is_file() and (run / "updates.jsonl").is_file()
     report = (out / "report.md").read_text()
     assert "Table XIII" in report and "phototaxis" in report
+    assert "## Paired comparison" in report and (out / "paired.csv").is_file()
     assert (out / "plots" / "fig10_indoor.png").is_file()
 
 
