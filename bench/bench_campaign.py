@@ -32,7 +32,7 @@ from mission.campaign import (
     run_and_keep_trial,
     run_campaign,
 )
-from mission.metrics import intervals_apart, mean_interval
+from mission.metrics import effective_updates, intervals_apart, mean_interval
 
 
 def _warm(_: int) -> None:
@@ -69,7 +69,8 @@ def throughput(workers: int, runs: int, updates: int, out: Path) -> tuple[float,
 
 
 def learning(results: list, settings: dict) -> None:
-    """Print set A vs last set for humaq, and fresh at the last set, against the targets."""
+    """Print set A vs last set for humaq, and fresh at the last set, against the targets
+    (unreached runs counted at their update limit, as in the report)."""
     targets = settings["targets"]
     mission = targets["learning_mission"]
     conf = float(settings["campaign"]["confidence"])
@@ -80,7 +81,8 @@ def learning(results: list, settings: dict) -> None:
             return []
         n = 1 + max(r.set_index for r in runs)
         return [
-            mean_interval([r.updates for r in runs if r.set_index == s], conf) for s in range(n)
+            mean_interval([effective_updates(r) for r in runs if r.set_index == s], conf)
+            for s in range(n)
         ]
 
     humaq, fresh = per_set("humaq"), per_set(targets["baseline_method"])

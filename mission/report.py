@@ -455,9 +455,11 @@ def _paired_section(
         f"unreached runs count at the update limit. Shown: the mean difference with its {pct} t "
         "interval, and the two-sided Wilcoxon signed-rank p (zero differences dropped; 'n/a' "
         "with fewer than 2 pairs or when every difference is 0, e.g. set A of methods that "
-        f"start alike). `{PAPER_METHOD}` is the paper's preset, compared like any other method.",
+        "start alike).",
         "",
     ]
+    if any(c.method == PAPER_METHOD for c in cells):
+        lines[-2] += f" `{PAPER_METHOD}` is the paper's preset, compared like any other method."
     missions = sorted({c.mission for c in cells})
     for m in missions:
         mine = [c for c in cells if c.mission == m]
