@@ -78,11 +78,14 @@ class QTable:
         next_state: int | None,
         learning: LearningConfig,
         next_allowed: np.ndarray | None = None,
+        discount: float | None = None,
     ) -> QChange:
         """Q(x,a) += beta(n) * (r + gamma * max_b Q(x',b) - Q(x,a)); terminal if next_state is
-        None (no bootstrap)."""
+        None (no bootstrap). `discount` replaces gamma for an action that lasted several
+        updates (gamma^k, with `reward` the discounted sum of its k rewards)."""
         future = 0.0 if next_state is None else self.best_value(next_state, next_allowed)
-        return self._move(state, action, reward + learning.gamma * future, learning)
+        gamma = learning.gamma if discount is None else discount
+        return self._move(state, action, reward + gamma * future, learning)
 
     def sarsa(
         self,

@@ -170,10 +170,27 @@ def _hunger_allowed(agents: dict[str, Agent], percepts: Percepts, ctx: Context) 
     return hunger.allowed(percepts.hunger, ctx.config)
 
 
+@dataclass
+class _Wander:
+    """A goal-seeking choice whose outcome is still open: the rover drove into a view with no
+    light and wanders on until it sees light again (`arbiter.dark_view = "wander"`)."""
+
+    state: int
+    action: int
+    reward: float  # discounted sum of the goal rewards since the choice
+    discount: float  # gamma ** (updates since the choice)
+
+
 class PriorityArbiter(Arbiter):
     """The paper's Co-ordinator + Modifier (module docstring has the precise rules)."""
 
     name = "priority"
+
+    def __init__(self) -> None:
+        self._wander: _Wander | None = None
+
+    def begin_run(self) -> None:
+        self._wander = None
 
     def action_widths(self) -> dict[str, int]:
         return {"hunger": 2, "obstacle": N_SPEED_LEVELS, "goal": N_SECTORS}
@@ -209,14 +226,19 @@ class PriorityArbiter(Arbiter):
         stuck = bool(percepts.rep)
         goal = self._select(agents, "goal", states, ctx, self.open_sectors(percepts, cfg), stuck)
         obstacle = self._select(agents, "obstacle", states, ctx, repeating=stuck)
-        sector, creep, notes = self.rule_one(goal.action, percepts, cfg)
+        wander = not percepts.light_seen and cfg.arbiter.dark_view == "wander"
+        if wander:  # no light to seek: keep the heading, or turn to the clearest sector
+            sector, creep, notes = self.rule_one(0, percepts, cfg)
+            notes = ["no light seen: wander", *notes]
+        else:
+            sector, creep, notes = self.rule_one(goal.action, percepts, cfg)
         speed = 0
         if sector is not None:
             speed, note = self.rule_two(obstacle.action, sector, percepts, cfg, creep)
             notes += note
         credited = {"hunger": CONTINUE}
         if sector is not None:
-            credited |= {"goal": sector, "obstacle": speed}
+            credited |= {"obstacle": speed} if wander else {"goal": sector, "obstacle": speed}
         return Arbitration(
             shutdown=False,
             sector=sector,
@@ -313,14 +335,17 @@ class PriorityArbiter(Arbiter):
             }
             case = "II"
         changes: dict[str, list[QChange]] = {}
+        goal_change = self._learn_goal(agents, arbitration, step, terminal, rewards, case, ctx)
+        if goal_change is not None:
+            changes["goal"] = [goal_change]
         for name, reward in rewards.items():
+            if name == "goal":
+                continue
             agent = agents[name]
             next_state = None if terminal else agent.state(step.next_percepts)
             next_allowed = None
             if name == "hunger" and next_state is not None:
                 next_allowed = _hunger_allowed(agents, step.next_percepts, ctx)
-            if name == "goal" and next_state is not None:
-                next_allowed = self.open_sectors(step.next_percepts, cfg)
             change = agent.table.watkins(
                 arbitration.states[name],
                 arbitration.credited[name],
@@ -331,6 +356,56 @@ class PriorityArbiter(Arbiter):
             )
             changes[name] = [change]
         return Learned(rewards=rewards, raw_rewards=raw, q_changes=changes, info={"case": case})
+
+    def _learn_goal(
+        self,
+        agents: dict[str, Agent],
+        arbitration: Arbitration,
+        step: Transition,
+        terminal: bool,
+        rewards: dict[str, float],
+        case: str,
+        ctx: Context,
+    ) -> QChange | None:
+        """The goal agent's Watkins update for this step, if it is due.
+
+        With `dark_view = "wander"`, a choice that leads into a view with no light is not
+        judged on the next sweep: the rover wanders on, and the choice is credited when light
+        is seen again (or the run ends at the goal), with the discounted sum of the goal
+        rewards met on the way and gamma^k on the bootstrap (an SMDP update, Bradtke & Duff
+        1995). So a way round a wall that passes through the dark is valued by where it
+        leads, not by the first dark sweep, which every way out of a trap shares."""
+        cfg = ctx.config
+        goal = agents["goal"]
+        gamma = cfg.learning.gamma
+        if case != "II":
+            self._wander = None  # Hunger alone learns; an open choice is not judged
+            return None
+        if "goal" in arbitration.credited:
+            self._wander = _Wander(
+                arbitration.states["goal"], arbitration.credited["goal"], rewards["goal"], gamma
+            )
+        elif self._wander is not None:
+            raw = goal.reward(step, cfg) * cfg.weights.goal
+            self._wander.reward += self._wander.discount * raw
+            self._wander.discount *= gamma
+        open_ = self._wander
+        if open_ is None:
+            return None
+        waits = cfg.arbiter.dark_view == "wander" and not step.next_percepts.light_seen
+        if waits and not terminal:
+            return None
+        self._wander = None
+        next_state = None if terminal else goal.state(step.next_percepts)
+        return goal.table.watkins(
+            open_.state,
+            open_.action,
+            open_.reward,
+            next_state,
+            cfg.learning,
+            self.open_sectors(step.next_percepts, cfg),
+            open_.discount,
+        )
 
 
 class _JointArbiter(Arbiter):

@@ -99,6 +99,7 @@ class ArbiterConfig:
     name: str = field(metadata=_rng(choices=("priority", "sum_q", "w_learning")))
     all_blocked: str = field(metadata=_rng(choices=("stand_still", "clearest")))
     rule_one: str = field(metadata=_rng(choices=("fallback", "mask")))
+    dark_view: str = field(metadata=_rng(choices=("learn", "wander")))
     w_learning_rate: float = field(metadata=_rng(0.0, 1.0))
 
 

@@ -46,6 +46,15 @@ def brightest_sectors(
     return int(order[0]), int(order[1]), int(order[2])
 
 
+def any_lit(light: tuple[float, ...] | list[float], dark_margin: float = 0.0) -> bool:
+    """Whether some reading stands above the sweep's median by more than `dark_margin` (with
+    no margin every sweep counts as lit: the paper ranks every sector)."""
+    if dark_margin <= 0.0:
+        return True
+    values = np.asarray(light, dtype=float)
+    return bool((values > np.median(values) + dark_margin).any())
+
+
 def goal_state(b1: int, b2: int, b3: int, rep: int) -> int:
     """Index of the goal-seeking state (Table II)."""
     for name, value in (("b1", b1), ("b2", b2), ("b3", b3)):
@@ -155,6 +164,9 @@ class Percepts:
     hunger: int
     battery_low: bool
     battery_critical: bool
+    # some sector reads above the dark margin (always, with the paper's margin of 0): with no
+    # lit sector the goal state says nothing about where the goal is
+    light_seen: bool = True
 
     def to_json(self) -> dict[str, Any]:
         """JSON-friendly view for the run log."""
@@ -166,6 +178,7 @@ class Percepts:
             "states": {"goal": self.goal, "obstacle": self.obstacle, "hunger": self.hunger},
             "battery_low": self.battery_low,
             "battery_critical": self.battery_critical,
+            "light_seen": self.light_seen,
         }
 
 
@@ -191,6 +204,7 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
         hunger=hunger_state(obs.battery_low),
         battery_low=obs.battery_low,
         battery_critical=obs.battery_critical,
+        light_seen=any_lit(sweep.light, config.ranks.dark_margin_counts),
     )
 
 
