@@ -141,8 +141,19 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
             for agent, (before, now) in q_pairs(policy).items()
         }
         q = {agent: (c.increased, c.decreased) for agent, c in changes.items()}
-        results.append(replace(result, q_changes=q))
+        results.append(replace(result, q_changes=q, hunger_low_q=_hunger_low_values(policy)))
     return results
+
+
+def _hunger_low_values(policy: Any) -> list[float]:
+    """Q(battery low, continue) and Q(battery low, shut down) of a policy with the priority
+    arbiter's Hunger table (2 states x 2 actions); [] for any other method."""
+    from mission.methods import q_pairs
+
+    pair = q_pairs(policy).get("hunger")
+    if pair is None or pair[1].shape != (2, 2):
+        return []
+    return [float(v) for v in pair[1][1]]
 
 
 TRIAL_FILE = "trial.json"

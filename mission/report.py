@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mission.metrics import (
     Cell,
     Interval,
@@ -527,6 +529,67 @@ def _paired_section(
     return lines
 
 
+HUNGER_END = "hunger_shutdown"  # companion.controller's end reason for a shutdown decision
+
+
+def _hunger_section(results: Sequence[RunResult]) -> list[str]:
+    """What the Hunger agent met and learned, wherever a battery ran low (Case I)."""
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for r in results:
+        groups.setdefault((r.mission, r.method), []).append(r)
+    lows = {key: runs for key, runs in groups.items() if any(r.low_battery_updates for r in runs)}
+    if not lows:
+        return [
+            "## Hunger",
+            "",
+            "No run of this campaign met a low battery, so the Hunger agent and the "
+            "Co-ordinator's Case I never acted (the low_battery mission makes them act).",
+            "",
+        ]
+    lines = [
+        "## Hunger",
+        "",
+        "Runs in which the filtered pack voltage fell below the Hunger threshold. Per set: "
+        "the runs that met a low battery, the updates decided on it (Case I: Hunger alone "
+        "learns), how many runs Hunger ended by shutting down and how many reached the lamp, "
+        "and the Hunger agent's values of (battery low, continue) and (battery low, shut "
+        "down) at the end of the set, means over trials (methods with that table).",
+        "",
+    ]
+    for (mission, method), runs in sorted(lows.items()):
+        lines += [f"### {mission} — {method_label(method)}", ""]
+        rows = []
+        for s in sorted({r.set_index for r in runs}):
+            rs = [r for r in runs if r.set_index == s]
+            q = [r.hunger_low_q for r in rs if len(r.hunger_low_q) == 2]
+            q_mean = np.mean(q, axis=0) if q else None
+            rows.append(
+                [
+                    set_name(s),
+                    f"{sum(1 for r in rs if r.low_battery_updates)}/{len(rs)}",
+                    f"{np.mean([r.low_battery_updates for r in rs]):.1f}",
+                    str(sum(1 for r in rs if r.end_reason == HUNGER_END)),
+                    str(sum(1 for r in rs if r.reached_goal)),
+                    "–" if q_mean is None else f"{q_mean[0]:+.1f}",
+                    "–" if q_mean is None else f"{q_mean[1]:+.1f}",
+                ]
+            )
+        lines += _md_table(
+            [
+                "set",
+                "runs with low battery",
+                "low-battery updates (mean)",
+                "hunger shutdowns",
+                "reached",
+                "Q(low, continue)",
+                "Q(low, shut down)",
+            ],
+            rows,
+        )
+        lines.append("")
+    return lines
+
+
 def _targets_section(checks: Sequence[TargetCheck]) -> list[str]:
     lines = ["## Targets", ""]
     for chk in checks:
@@ -608,6 +671,7 @@ def render_report(
     throughput_lines: Sequence[str],
     paired_lines: Sequence[str] = (),
     confidence: float = 0.95,
+    hunger_lines: Sequence[str] = (),
 ) -> str:
     """The whole report.md text."""
     pct = f"{100 * confidence:g}%"
@@ -641,6 +705,7 @@ def render_report(
     lines += _updates_section(cells)
     lines += _q_section(cells)
     lines += _convergence_section(cells)
+    lines += hunger_lines
     lines += _shortfalls(cells, checks)
     lines += throughput_lines
     lines += ["## Settings", "", *settings_lines, ""]
@@ -669,7 +734,8 @@ def _settings_lines(out_dir: Path) -> list[str]:
     core = default_config_dict()
     lr, ex = core["learning"], core["exploration"]
     lines = [
-        "Learning core defaults now (companion/humaq/defaults.toml, the core engineer's): "
+        "Learning core defaults now (companion/humaq/defaults.toml, preset `default`; "
+        "`paper` is presets/paper.toml laid on top): "
         f"gamma {lr['gamma']}, beta {lr['beta_initial']}/(1 + {lr['beta_decay']}·n) ≥ "
         f"{lr['beta_min']}, initial Q ~ U[{lr['init_low']}, {lr['init_high']}), exploration "
         f"{ex['strategy']} (epsilon {ex['epsilon_initial']} × {ex['epsilon_decay']}^run ≥ "
@@ -681,11 +747,13 @@ def _settings_lines(out_dir: Path) -> list[str]:
         "",
     ]
     for (mission, method), m in _used_settings(out_dir).items():
-        over = m.get("humaq") or {}
+        over = dict(m.get("humaq") or {})
+        preset = over.pop("preset", "default")
         own = {k: v for k, v in m.items() if k not in ("humaq", "carry_over")}
         lines.append(
-            f"- {mission} / `{method}`: carry_over={m.get('carry_over')}; core overrides "
-            f"{over if over else 'none'}; own parameters {own if own else 'none'}"
+            f"- {mission} / `{method}`: HuMAQ preset `{preset}`; carry_over="
+            f"{m.get('carry_over')}; core overrides {over if over else 'none'}; own "
+            f"parameters {own if own else 'none'}"
         )
     return lines
 
@@ -728,6 +796,7 @@ def build_report(
         throughput,
         _paired_section(cells, paired, settings),
         confidence,
+        _hunger_section(results),
     )
     path = out_dir / "report.md"
     path.write_text(text, encoding="utf-8")

@@ -27,6 +27,7 @@ from sitl.virtual import VirtualSitl
 
 TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
 EMBEDDED_SUFFIX = "(embedded)"  # how sitl.missions marks an embedded mission's source
+UPDATES_FILE = "updates.jsonl"  # the companion's per-update record in a run directory
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,11 @@ class RunResult:
     # the report counts a run that did not reach the goal at this many updates (censored).
     # 0 = not known (an old record whose run directory and mission are gone).
     update_limit: int = 0
+    # Hunger: the updates decided on a low battery (Case I), and the Hunger agent's values of
+    # (battery low, continue) and (battery low, shut down) when the run ended ([] for a
+    # method without that table)
+    low_battery_updates: int = 0
+    hunger_low_q: list[float] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-friendly dict (results.jsonl line)."""
@@ -204,4 +210,14 @@ def run_once(
         wall_s=wall,
         run_dir=str(run_dir),
         update_limit=int(config.run.max_updates),
+        low_battery_updates=_low_battery_updates(Path(run_dir)),
     )
+
+
+def _low_battery_updates(run_dir: Path) -> int:
+    """How many of the run's updates were decided on a low battery (its updates.jsonl)."""
+    path = run_dir / UPDATES_FILE
+    if not path.is_file():
+        return 0
+    with path.open(encoding="utf-8") as f:
+        return sum(1 for line in f if json.loads(line).get("battery_low"))
