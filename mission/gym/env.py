@@ -1,0 +1,330 @@
+"""HumaqRover-v0: a Gymnasium environment whose every step is one companion update over MAVLink.
+
+One episode is one run of the companion's own control loop (`mission.gym.bridge`): connect,
+preflight, GUIDED + arm, sweep; then each `step(action)` carries the action out as the
+companion carries out an update (turn to the sector's absolute heading, drive one step, stop,
+sweep) and returns what the next sweep shows. The vehicle is the in-process simulator on its
+virtual clock (fast, deterministic, ground truth in `info`) or whatever a pymavlink connection
+string reaches: `humaq sitl`, ArduPilot Rover SITL, a real rover.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any, ClassVar, SupportsFloat
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from companion.cli import link_opener
+from companion.config import CompanionConfig, with_overrides
+from companion.controller import HUNGER, RunSummary
+from companion.humaq.config import HumaqConfig, load_humaq_config
+from companion.humaq.states import Percepts
+from companion.humaq.types import Observation
+from companion.link import Link, LinkError, VirtualLink
+from mission.gym.bridge import CompanionRun, Decide, Ended, Learned
+from mission.gym.config import GymConfig, default_table, load_gym_config
+from mission.gym.spaces import ActionSet, SensorBounds, state_of, state_space
+from mission.runner import companion_config_for
+from sitl.missions import Mission, load_mission
+from sitl.virtual import VirtualSitl
+
+SEED_LIMIT = 2**32  # simulator seeds drawn from np_random for unseeded resets
+RENDER_MODES = ["ansi", "rgb_array"]
+UNREACHABLE_MARGIN_COUNTS = 1.0  # see _companion_config
+TRUTH_KEYS = ("lamp_distance_m", "contacts", "x_m", "y_m")
+
+
+class RoverEnvError(RuntimeError):
+    """The vehicle could not be brought up for an episode, or the env was used out of order."""
+
+
+class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
+    """A ground rover seeking a lamp, steered by the HuMAQ companion's loop over MAVLink.
+
+    Observation (`observation="dict"`, default): {"sensors": Box(18), "state":
+    MultiDiscrete([1024, 250, 2])}; `"box"`: the sensors alone. Sensors: the eight light
+    readings of the last sweep (counts), the range per sector (cm, the sensor's maximum when
+    nothing is seen), the filtered battery voltage (0 while unknown) and the heading (deg).
+    Action: Discrete, sector x speed level, then stand still (then shut down, if enabled).
+    Reward: `reward=` (mission/gym/defaults.toml); `info["rewards"]` has all of them.
+    Terminated at the goal (ground truth in process) or on a flat battery; truncated at the
+    mission's update or time limit, or when the companion's run ends otherwise (link lost,
+    a pilot took over: `info["end_reason"]`).
+    """
+
+    # render_fps: the defaults' [render] fps; an instance's own settings replace it
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": RENDER_MODES,
+        "render_fps": default_table()["render"]["fps"],
+    }
+
+    def __init__(
+        self,
+        mission: str | Path | None = None,
+        link: str | None = None,
+        reward: str | None = None,
+        observation: str | None = None,
+        goal: str | None = None,
+        shutdown_action: bool | None = None,
+        render_mode: str | None = None,
+        config: str | Path | None = None,
+        humaq: dict[str, Any] | None = None,
+        companion: dict[str, Any] | None = None,
+        sim: dict[str, Any] | None = None,
+    ) -> None:
+        """Keyword arguments override the [env] table of the settings (None: not given);
+        `config` is a TOML file over mission/gym/defaults.toml; `humaq`, `companion`, `sim`
+        are override tables for the core's, the companion's and the simulator's loaders."""
+        self.settings: GymConfig = load_gym_config(
+            config,
+            mission=None if mission is None else str(mission),
+            link=link,
+            reward=reward,
+            observation=observation,
+            goal=goal,
+            shutdown_action=shutdown_action,
+            humaq=humaq,
+            companion=companion,
+            sim=sim,
+        )
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode expected one of {RENDER_MODES} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": self.settings.render_fps}
+        self.mission: Mission = load_mission(self.settings.mission)
+        self.humaq_config: HumaqConfig = load_humaq_config(self.settings.humaq or None)
+        probe = self._companion_config(seed=0)  # checks the [companion] overrides now
+        self.actions = ActionSet(len(probe.motion.speed_rpm), self.settings.shutdown_action)
+        self.action_space = self.actions.space()
+        self.bounds = SensorBounds.of(probe)
+        sensors = self.bounds.box()
+        self.observation_space: spaces.Space[Any] = (
+            spaces.Dict({"sensors": sensors, "state": state_space()})
+            if self.settings.observation == "dict"
+            else sensors
+        )
+        self._run: CompanionRun | None = None
+        self._sim: VirtualSitl | None = None
+        self._obs: Observation | None = None
+        self._percepts: Percepts | None = None
+        self._done = True
+        self._updates = 0
+        self._t0: float = 0.0
+        self._last_action: int | None = None
+        self._last_reward = 0.0
+        self.trajectory: list[tuple[float, float]] = []  # ground truth (x, y) per sweep
+        self.last_summary: RunSummary | None = None  # of the last episode's companion run
+
+    # -- Gymnasium API ----------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """A new companion run. In process: a fresh simulated world whose seed is `seed`
+        (drawn from `np_random` when None, so a seeded first reset fixes every later one).
+        Over a connection string the vehicle stays where it is: a new run starts there."""
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"reset options: none are supported, got {sorted(options)}")
+        self._end_run()
+        sim_seed = seed if seed is not None else int(self.np_random.integers(SEED_LIMIT))
+        self._run = self._start_run(sim_seed)
+        events = self._run.start()
+        decide = next((e for e in events if isinstance(e, Decide)), None)
+        if decide is None:
+            summary = self._run.summary
+            self._run = None
+            reason = summary.end_reason if summary else "no decision"
+            detail = summary.detail if summary else ""
+            raise RoverEnvError(
+                f"the companion's run on {self.settings.link!r} ended before its first "
+                f"decision: {reason} ({detail})"
+            )
+        self._obs, self._percepts = decide.obs, decide.percepts
+        self._done = False
+        self._updates = 0
+        self._t0 = decide.obs.sweep.time_s
+        self._last_action, self._last_reward = None, 0.0
+        info = self._info(decide.obs, None, goal_reached=False)
+        self.trajectory = []
+        self._track(info)
+        return self._observation(decide.obs, decide.percepts), info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._run is None or self._done:
+            raise RoverEnvError("step() after the episode ended (or before reset()): call reset()")
+        act = int(action)
+        events = self._run.act(self.actions.choice(act))
+        self._updates += 1
+        learned = next((e for e in events if isinstance(e, Learned)), None)
+        ended = next((e for e in events if isinstance(e, Ended)), None)
+        if learned is not None:
+            self._obs, self._percepts = learned.next_obs, learned.percepts
+        assert self._obs is not None and self._percepts is not None  # set by reset()
+        reached = learned is not None and learned.reached_goal
+        flat = ended is not None and ended.summary.end_reason == HUNGER
+        terminated = reached or flat
+        truncated = not terminated and (ended is not None or self._at_limit(self._obs))
+        info = self._info(self._obs, learned, goal_reached=reached)
+        if terminated or truncated:
+            self._done = True
+            summary = self._end_run()
+            info["end_reason"] = self._end_reason(reached, flat, summary)
+            # the paper's time to goal: vehicle time from taking control to the end of the run
+            info["sim_time_s"] = float(summary.sim_time_s) if summary is not None else None
+        reward = self._reward(learned, reached)
+        self._last_action, self._last_reward = act, reward
+        self._track(info)
+        return self._observation(self._obs, self._percepts), reward, terminated, truncated, info
+
+    def render(self) -> str | np.ndarray | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() without a render_mode: pass render_mode= to make()")
+            return None
+        if self._obs is None:
+            raise RoverEnvError("render() before reset(): nothing to show yet")
+        if self.render_mode == "ansi":
+            from mission.gym.render import text_frame
+
+            return text_frame(self._obs, self._updates, self._last_action, self._last_reward,
+                              self.actions, self.trajectory_distance())  # fmt: skip
+        from mission.gym.render import top_view
+
+        return top_view(
+            self.mission if self._sim is not None else None,
+            self.trajectory,
+            self._obs,
+            self.bounds.range_max_cm,
+            (self.settings.render_width_px, self.settings.render_height_px),
+        )
+
+    def close(self) -> None:
+        """End the companion's run (the vehicle left in HOLD) and release the link."""
+        self._end_run()
+        super().close()
+
+    # -- runs -------------------------------------------------------------------------------
+
+    def _companion_config(self, seed: int) -> CompanionConfig:
+        """What campaigns give the companion for this mission (goal threshold, update limit,
+        seed), then the env's own: no light-threshold stop when the goal is ground truth."""
+        extra = {"companion": self.settings.companion} if self.settings.companion else {}
+        cfg = companion_config_for(self.mission, 0, seed, extra)
+        if self.settings.goal_by_truth:
+            # above the light sensor's largest valid reading: the loop never stops on light
+            never = cfg.sensors.light.max_value + UNREACHABLE_MARGIN_COUNTS
+            cfg = with_overrides(cfg, {"goal": {"light_threshold": never}})
+        return cfg
+
+    def _start_run(self, seed: int) -> CompanionRun:
+        config = self._companion_config(seed)
+        if self.settings.in_process:
+            self._sim = sim = VirtualSitl(self.mission, seed=seed, config=self.settings.sim or None)
+            core = sim.sim  # polled after every message: bound once
+            limit = self.mission.limits.max_time_s
+            return CompanionRun(
+                VirtualLink(sim.connect()),
+                config,
+                self.humaq_config,
+                goal_reached=(lambda: sim.truth().goal_reached)
+                if self.settings.goal_by_truth
+                else None,
+                stop_requested=lambda: core.time_s >= limit,  # the campaigns' time limit
+                wall_clock=functools.partial(getattr, core, "time_s"),  # as mission.runner
+                connect_url=f"virtual:{self.mission.name}?seed={seed}",
+            )
+        self._sim = None
+        opener = link_opener(config, self.settings.link)
+        try:
+            link: Link = opener()
+        except LinkError as exc:
+            raise RoverEnvError(f"cannot open link {self.settings.link!r}: {exc}") from exc
+        return CompanionRun(
+            link, config, self.humaq_config, link_factory=opener, connect_url=self.settings.link
+        )
+
+    def _end_run(self) -> RunSummary | None:
+        run, self._run = self._run, None
+        if run is None:
+            return None
+        summary = run.abort()
+        self.last_summary = summary
+        return summary
+
+    def _at_limit(self, obs: Observation) -> bool:
+        if self._updates >= self.mission.limits.max_updates:
+            return True
+        # in process the companion's stop_requested ends the run at the limit itself
+        return obs.sweep.time_s - self._t0 >= self.mission.limits.max_time_s
+
+    @staticmethod
+    def _end_reason(reached: bool, flat: bool, summary: RunSummary | None) -> str:
+        if reached:
+            return "goal"
+        if flat:
+            return "battery_flat"
+        return summary.end_reason if summary is not None else "limit"
+
+    # -- what a step returns ----------------------------------------------------------------
+
+    def _observation(self, obs: Observation, percepts: Percepts) -> Any:
+        sensors = self.bounds.sensors(obs)
+        if self.settings.observation == "box":
+            return sensors
+        return {"sensors": sensors, "state": state_of(percepts)}
+
+    def _reward(self, learned: Learned | None, reached: bool) -> float:
+        if learned is None:
+            return 0.0  # the run ended mid-update (time limit, link lost): nothing was closed
+        return self._rewards(learned, reached)[self.settings.reward]
+
+    def _rewards(self, learned: Learned | None, reached: bool) -> dict[str, float]:
+        if learned is None:
+            raw = {"goal": 0.0, "obstacle": 0.0, "hunger": 0.0}
+            total = 0.0
+        else:
+            raw = {k: float(v) for k, v in learned.record.info["raw_rewards"].items()}
+            total = float(learned.record.rewards["total"])
+        sparse = self.settings.sparse_goal_reward if reached else 0.0
+        return {**raw, "weighted": total, "sparse": float(sparse)}
+
+    def _info(
+        self, obs: Observation, learned: Learned | None, goal_reached: bool
+    ) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "observation": obs,  # the companion's own data: what campaign methods decide on
+            "goal_reached": bool(goal_reached),
+            # False when the run ended mid-update (time limit, link lost): nothing to learn
+            "update_closed": learned is not None,
+            "updates": self._updates,
+            "vehicle_time_s": float(obs.sweep.time_s),
+            "battery_low": bool(obs.battery_low),
+            "battery_critical": bool(obs.battery_critical),
+        }
+        if learned is not None or self._updates:
+            info["rewards"] = self._rewards(learned, goal_reached)
+        if self._sim is not None:
+            truth = self._sim.truth()
+            info.update(
+                lamp_distance_m=float(truth.lamp_distance_m),
+                contacts=int(truth.contacts),
+                x_m=float(truth.x),
+                y_m=float(truth.y),
+            )
+        else:
+            info.update(dict.fromkeys(TRUTH_KEYS))  # no ground truth over a real link
+        return info
+
+    def _track(self, info: dict[str, Any]) -> None:
+        if info["x_m"] is not None:
+            self.trajectory.append((info["x_m"], info["y_m"]))
+
+    def trajectory_distance(self) -> float | None:
+        """Ground-truth distance to the lamp now (None over a real link)."""
+        return None if self._sim is None else float(self._sim.truth().lamp_distance_m)
