@@ -325,6 +325,12 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         if info["x_m"] is not None:
             self.trajectory.append((info["x_m"], info["y_m"]))
 
+    @property
+    def sim_clock_s(self) -> float | None:
+        """The in-process simulator's clock (s since boot, bring-up included); None over a
+        real link."""
+        return None if self._sim is None else float(self._sim.time_s)
+
     def trajectory_distance(self) -> float | None:
         """Ground-truth distance to the lamp now (None over a real link)."""
         return None if self._sim is None else float(self._sim.truth().lamp_distance_m)
