@@ -1,0 +1,106 @@
+"""Stable-Baselines3 DQN or PPO on HumaqRover-v0, beside HuMAQ's sets on the same episodes.
+
+    pip install 'humaq-rover[rl]'     # stable-baselines3, which brings PyTorch
+    python -m mission.gym.examples.sb3 --out out/gym-sb3 [--algorithm ppo] [--timesteps N]
+
+Trains on the "box" observation (the sensor numbers), then plays `episodes` episodes of
+trial 0's campaign worlds greedily, beside HuMAQ's sets A, B, ... on the same worlds; writes
+DIR/updates.csv and DIR/updates.png. Without stable-baselines3 installed it says so and exits
+0 (nothing to run, nothing failed). Settings: [sb3] of mission/gym/examples/compare.toml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mission.gym.agents import MethodAgent
+from mission.gym.examples import load_example_config
+from mission.gym.examples.compare import make_env, mean_updates, play, plot, write_csv
+
+ALGORITHMS = ("dqn", "ppo")
+MISSING = (
+    "skipped: stable-baselines3 is not installed. It is the optional [rl] extra "
+    "(pip install 'humaq-rover[rl]'; it brings PyTorch). The tabular example needs nothing "
+    "more: python -m mission.gym.examples.compare --out out/gym"
+)
+
+
+class SB3Agent:
+    """A trained Stable-Baselines3 model as an `Agent` (greedy; it does not learn here)."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def begin_episode(self, index: int) -> None:
+        pass
+
+    def act(self, observation: Any, info: dict[str, Any]) -> int:
+        action, _ = self.model.predict(observation, deterministic=True)
+        return int(np.asarray(action).item())
+
+    def observe(
+        self, reward: float, observation: Any, terminated: bool, truncated: bool,
+        info: dict[str, Any],
+    ) -> None:  # fmt: skip
+        pass
+
+    def end_episode(self) -> None:
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--out", type=Path, required=True, help="directory for updates.csv/.png")
+    ap.add_argument("--config", type=Path, help="TOML over mission/gym/examples/compare.toml")
+    ap.add_argument("--algorithm", choices=ALGORITHMS, help="override [sb3] algorithm")
+    ap.add_argument("--timesteps", type=int, help="override [sb3] timesteps")
+    args = ap.parse_args(argv)
+    if importlib.util.find_spec("stable_baselines3") is None:
+        print(MISSING, file=sys.stderr)
+        return 0
+    import stable_baselines3
+
+    settings = load_example_config(args.config)
+    sb3 = settings["sb3"]
+    algorithm = args.algorithm or sb3["algorithm"]
+    if algorithm not in ALGORITHMS:
+        print(f"[sb3] algorithm: expected one of {list(ALGORITHMS)}, got {algorithm!r}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    timesteps = int(args.timesteps or sb3["timesteps"])
+    c = settings["compare"]
+    env = make_env(settings, observation="box")
+    try:
+        model_class = getattr(stable_baselines3, algorithm.upper())
+        model = model_class("MlpPolicy", env, seed=int(c["campaign_seed"]), verbose=0)
+        print(f"training {algorithm.upper()} for {timesteps} steps on {c['mission']} ...",
+              flush=True)  # fmt: skip
+        model.learn(total_timesteps=timesteps)
+        episodes = int(sb3["episodes"])
+        results = {f"SB3 {algorithm.upper()}": [play(env, SB3Agent(model), 0, episodes,
+                                                     c["campaign_seed"])]}  # fmt: skip
+    finally:
+        env.close()
+    dict_env = make_env(settings)
+    try:
+        agent = MethodAgent.for_env(dict_env, "humaq", campaign_seed=c["campaign_seed"])
+        results["humaq"] = [play(dict_env, agent, 0, int(c["sets"]), c["campaign_seed"])]
+    finally:
+        dict_env.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(results, args.out / "updates.csv")
+    plot(results, args.out / "updates.png", f"HumaqRover-v0, {c['mission']}")
+    for name, trials in results.items():
+        print(f"  {name:12s} " + " ".join(f"{u:6.1f}" for u in mean_updates(trials)))
+    print(f"wrote {args.out / 'updates.csv'} and {args.out / 'updates.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
