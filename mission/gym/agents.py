@@ -123,7 +123,7 @@ class EpisodeResult:
     """What one episode came to (the campaign's measures, from the env's info)."""
 
     updates: int
-    reached_goal: bool
+    reached_goal: bool  # as campaigns judge it: ground truth in process, else the env's goal
     end_reason: str
     total_reward: float
     sim_time_s: float | None  # vehicle time from taking control to the end (time to goal)
@@ -151,7 +151,11 @@ def play_episode(
         agent.end_episode()
     return EpisodeResult(
         updates=updates,
-        reached_goal=bool(info["goal_reached"]),
+        reached_goal=bool(
+            info["goal_reached"]
+            if info["truth_goal_reached"] is None
+            else info["truth_goal_reached"]
+        ),
         end_reason=str(info.get("end_reason", "")),
         total_reward=total,
         sim_time_s=info.get("sim_time_s"),

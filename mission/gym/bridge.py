@@ -132,12 +132,13 @@ class CompanionRun:
         self._aborting = False
         extra_stop = stop_requested or (lambda: False)
         kwargs: dict[str, Any] = {"wall_clock": wall_clock} if wall_clock is not None else {}
+        self._links = [link]  # every link the run opens (reconnects too): closed at its end
         self._thread = threading.Thread(
             target=self._main,
             args=(link, config),
             kwargs={
                 "stop_requested": lambda: self._aborting or extra_stop(),
-                "link_factory": link_factory,
+                "link_factory": self._recording(link_factory) if link_factory else None,
                 "connect_url": connect_url,
                 **kwargs,
             },
@@ -145,13 +146,28 @@ class CompanionRun:
             daemon=True,  # a forgotten env must not keep the interpreter alive
         )
 
+    def _recording(self, factory: Callable[[], Link]) -> Callable[[], Link]:
+        def reopen() -> Link:
+            link = factory()
+            self._links.append(link)
+            return link
+
+        return reopen
+
     def _main(self, link: Link, config: CompanionConfig, **kwargs: Any) -> None:
         try:
             summary = run_mission(link, config, self.policy, None, **kwargs)
         except BaseException as exc:  # anything: the environment's thread must hear of it
+            self._close_links()
             self._events.put(Failed(exc))
         else:
+            self._close_links()
             self._events.put(Ended(summary))
+
+    def _close_links(self) -> None:
+        for link in self._links:
+            if not link.closed:
+                link.close()
 
     @property
     def alive(self) -> bool:

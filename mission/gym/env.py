@@ -35,7 +35,7 @@ from sitl.virtual import VirtualSitl
 SEED_LIMIT = 2**32  # simulator seeds drawn from np_random for unseeded resets
 RENDER_MODES = ["ansi", "rgb_array"]
 UNREACHABLE_MARGIN_COUNTS = 1.0  # see _companion_config
-TRUTH_KEYS = ("lamp_distance_m", "contacts", "x_m", "y_m")
+TRUTH_KEYS = ("truth_goal_reached", "lamp_distance_m", "contacts", "x_m", "y_m")
 
 
 class RoverEnvError(RuntimeError):
@@ -312,6 +312,7 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         if self._sim is not None:
             truth = self._sim.truth()
             info.update(
+                truth_goal_reached=bool(truth.goal_reached),  # how campaigns judge a run
                 lamp_distance_m=float(truth.lamp_distance_m),
                 contacts=int(truth.contacts),
                 x_m=float(truth.x),

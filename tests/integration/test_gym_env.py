@@ -21,6 +21,7 @@ from companion.humaq import qtables
 from mission.campaign import TrialSpec, default_settings, run_trial
 from mission.gym import GymConfigError, HumaqRoverEnv, RoverEnvError
 from mission.gym.agents import MethodAgent, campaign_sim_seed, method_settings, play_episode
+from mission.methods import METHODS
 from sitl.missions import load_mission
 
 MAKE_ID = mission.gym.MAKE_ID
@@ -204,10 +205,11 @@ def _flat(state: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix: state}
 
 
-@pytest.mark.parametrize("method", ["humaq", "fresh", "phototaxis"])
+@pytest.mark.parametrize("method", sorted(METHODS))
 def test_method_agents_on_the_env_repeat_the_campaigns_runs(method):
-    """goal="light" (the companion's own stop, as campaigns): the same updates per set and,
-    for HuMAQ, the same final tables as `run_trial`, bit for bit."""
+    """goal="light" (the companion's own stop, as campaigns): every campaign method makes the
+    same updates, time and ground-truth outcome per set and, for HuMAQ, the same final tables
+    as `run_trial`, bit for bit."""
     sets = 2
     env = _make(goal="light")
     agent = MethodAgent.for_env(env, method, campaign_seed=0, trial=0)
