@@ -20,7 +20,7 @@ from gymnasium import spaces
 
 from companion.cli import link_opener
 from companion.config import CompanionConfig, with_overrides
-from companion.controller import HUNGER, RunSummary
+from companion.controller import HUNGER, INTERRUPTED, UPDATE_LIMIT, RunSummary
 from companion.humaq.config import HumaqConfig, load_humaq_config
 from companion.humaq.states import Percepts
 from companion.humaq.types import Observation
@@ -28,7 +28,7 @@ from companion.link import Link, LinkError, VirtualLink
 from mission.gym.bridge import CompanionRun, Decide, Ended, Learned
 from mission.gym.config import GymConfig, default_table, load_gym_config
 from mission.gym.spaces import ActionSet, SensorBounds, state_of, state_space
-from mission.runner import companion_config_for
+from mission.runner import TIME_LIMIT, companion_config_for
 from sitl.missions import Mission, load_mission
 from sitl.virtual import VirtualSitl
 
@@ -263,13 +263,17 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         # in process the companion's stop_requested ends the run at the limit itself
         return obs.sweep.time_s - self._t0 >= self.mission.limits.max_time_s
 
-    @staticmethod
-    def _end_reason(reached: bool, flat: bool, summary: RunSummary | None) -> str:
+    def _end_reason(self, reached: bool, flat: bool, summary: RunSummary | None) -> str:
         if reached:
             return "goal"
         if flat:
             return "battery_flat"
-        return summary.end_reason if summary is not None else "limit"
+        if summary is None:
+            return UPDATE_LIMIT
+        past_time = self._sim is not None and self._sim.time_s >= self.mission.limits.max_time_s
+        if summary.end_reason == INTERRUPTED and past_time:
+            return TIME_LIMIT  # the stop the env asked for at the mission's time limit
+        return summary.end_reason
 
     # -- what a step returns ----------------------------------------------------------------
 

@@ -157,11 +157,15 @@ def test_flat_battery_terminates(tmp_path):
     assert info["end_reason"] == "battery_flat" and info["battery_critical"]
 
 
-def test_mission_file_limit_truncates(tmp_path):
+def _short_mission(tmp_path: Path, old: str, new: str) -> Path:
     text = (Path(mission.__file__).parent.parent / "sitl/missions/indoor.toml").read_text()
     path = tmp_path / "short.toml"
-    path.write_text(text.replace("max_updates = 200", "max_updates = 3"))
-    env = _make(mission=path)
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_mission_file_update_limit_truncates(tmp_path):
+    env = _make(mission=_short_mission(tmp_path, "max_updates = 200", "max_updates = 3"))
     try:
         env.reset(seed=1)
         stand_still = env.unwrapped.actions.stand_still
@@ -172,6 +176,26 @@ def test_mission_file_limit_truncates(tmp_path):
         env.close()
     assert [s[2:4] for s in steps] == [(False, False), (False, False), (False, True)]
     assert steps[-1][4]["end_reason"] == "update_limit"
+
+
+def test_mission_time_limit_truncates_mid_update(tmp_path):
+    # the simulator's clock since boot, as campaigns count it: bring-up and a few updates
+    env = _make(mission=_short_mission(tmp_path, "max_time_s = 1800.0", "max_time_s = 20.0"))
+    try:
+        before, _ = env.reset(seed=1)
+        for _ in range(10):
+            obs, reward, terminated, truncated, info = env.step(3)
+            if terminated or truncated:
+                break
+            before = obs
+    finally:
+        env.close()
+    assert truncated and not terminated
+    assert info["end_reason"] == "time_limit"
+    # stopped inside the update: nothing closed it, so no reward and the last sweep again
+    assert not info["update_closed"] and reward == 0.0
+    np.testing.assert_array_equal(obs["sensors"], before["sensors"])
+    assert env.unwrapped.sim_clock_s >= 20.0
 
 
 def test_async_vector_env_of_two_matches_single_envs():
