@@ -168,14 +168,16 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
             self._obs, self._percepts = learned.next_obs, learned.percepts
         assert self._obs is not None and self._percepts is not None  # set by reset()
         reached = learned is not None and learned.reached_goal
-        flat = ended is not None and ended.summary.end_reason == HUNGER
-        terminated = reached or flat
+        # the run's Hunger end: the agent's shutdown action, or the battery's critical floor
+        shutdown = ended is not None and ended.summary.end_reason == HUNGER
+        terminated = reached or shutdown
         truncated = not terminated and (ended is not None or self._at_limit(self._obs))
         info = self._info(self._obs, learned, goal_reached=reached)
         if terminated or truncated:
             self._done = True
             summary = self._end_run()
-            info["end_reason"] = self._end_reason(reached, flat, summary)
+            chosen = act > self.actions.stand_still
+            info["end_reason"] = self._end_reason(reached, shutdown, chosen, summary)
             # the paper's time to goal: vehicle time from taking control to the end of the run
             info["sim_time_s"] = float(summary.sim_time_s) if summary is not None else None
         reward = self._reward(learned, reached)
@@ -263,11 +265,13 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         # in process the companion's stop_requested ends the run at the limit itself
         return obs.sweep.time_s - self._t0 >= self.mission.limits.max_time_s
 
-    def _end_reason(self, reached: bool, flat: bool, summary: RunSummary | None) -> str:
+    def _end_reason(
+        self, reached: bool, shutdown: bool, chosen: bool, summary: RunSummary | None
+    ) -> str:
         if reached:
             return "goal"
-        if flat:
-            return "battery_flat"
+        if shutdown:
+            return "shutdown" if chosen else "battery_flat"
         if summary is None:
             return UPDATE_LIMIT
         past_time = self._sim is not None and self._sim.time_s >= self.mission.limits.max_time_s

@@ -164,6 +164,19 @@ def _short_mission(tmp_path: Path, old: str, new: str) -> Path:
     return path
 
 
+def test_shutdown_action_when_enabled_ends_the_run_in_hold():
+    env = _make(shutdown_action=True)
+    try:
+        env.reset(seed=1)
+        shutdown = env.action_space.n - 1
+        assert env.unwrapped.actions.describe(shutdown) == "shut down"
+        *_, terminated, truncated, info = env.step(shutdown)
+    finally:
+        env.close()
+    assert terminated and not truncated and info["end_reason"] == "shutdown"
+    assert env.unwrapped.last_summary.end_reason == "hunger_shutdown"
+
+
 def test_mission_file_update_limit_truncates(tmp_path):
     env = _make(mission=_short_mission(tmp_path, "max_updates = 200", "max_updates = 3"))
     try:
