@@ -71,6 +71,7 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         goal: str | None = None,
         shutdown_action: bool | None = None,
         render_mode: str | None = None,
+        seed: int | None = None,
         config: str | Path | None = None,
         humaq: dict[str, Any] | None = None,
         companion: dict[str, Any] | None = None,
@@ -78,7 +79,9 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
     ) -> None:
         """Keyword arguments override the [env] table of the settings (None: not given);
         `config` is a TOML file over mission/gym/defaults.toml; `humaq`, `companion`, `sim`
-        are override tables for the core's, the companion's and the simulator's loaders."""
+        are override tables for the core's, the companion's and the simulator's loaders.
+        `seed` is the seed of the first `reset()` that is given none, so `gymnasium.make`
+        can fix a run of episodes once (Gymnasium's own way, `reset(seed=...)`, also works)."""
         self.settings: GymConfig = load_gym_config(
             config,
             mission=None if mission is None else str(mission),
@@ -109,6 +112,9 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
             if self.settings.observation == "dict"
             else sensors
         )
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ValueError(f"seed expected a non-negative integer or None, got {seed!r}")
+        self._first_seed = seed
         self._run: CompanionRun | None = None
         self._sim: VirtualSitl | None = None
         self._obs: Observation | None = None
@@ -129,6 +135,9 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         """A new companion run. In process: a fresh simulated world whose seed is `seed`
         (drawn from `np_random` when None, so a seeded first reset fixes every later one).
         Over a connection string the vehicle stays where it is: a new run starts there."""
+        if seed is None and self._first_seed is not None:
+            seed = self._first_seed
+        self._first_seed = None  # used once: later resets continue from np_random
         super().reset(seed=seed)
         if options:
             raise ValueError(f"reset options: none are supported, got {sorted(options)}")

@@ -97,6 +97,20 @@ def test_unseeded_resets_are_fixed_by_the_first_seeded_one():
         b.close()
 
 
+def test_seed_given_to_make_seeds_the_first_reset():
+    def two_resets(env: gymnasium.Env, seed: int | None) -> list[bytes]:
+        return [env.reset(seed=seed)[0]["sensors"].tobytes(), env.reset()[0]["sensors"].tobytes()]
+
+    a, b = _make(seed=9), _make()
+    try:
+        assert two_resets(a, None) == two_resets(b, 9)
+    finally:
+        a.close()
+        b.close()
+    with pytest.raises(ValueError, match="seed expected a non-negative integer or None, got -1"):
+        HumaqRoverEnv(seed=-1)
+
+
 def test_spaces_and_info_carry_the_companions_reading_and_ground_truth():
     env = _make()
     try:
