@@ -169,10 +169,6 @@ class CompanionRun:
             if not link.closed:
                 link.close()
 
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
     def start(self) -> list[Event]:
         """Connect, bring up, sweep: the events up to the first decision (or the end)."""
         self._thread.start()
