@@ -138,13 +138,21 @@ def select_action(
     rng: np.random.Generator,
     allowed: np.ndarray | None = None,
     epsilon_floor: float = 0.0,
+    visits: np.ndarray | None = None,
 ) -> Selection:
     """Epsilon-greedy or softmax choice over one table row, decayed by the runs completed;
     epsilon-greedy explores at least `epsilon_floor` (the stuck rover's, see
     `ExplorationConfig.repeating_epsilon`).
 
     Always draws the same number of variates from `rng` for a given strategy, so a replay
-    with the same generator state makes the same choice."""
+    with the same generator state makes the same choice.
+
+    With `visits` and `exploration.count_bonus` c > 0 the choice is made on
+    Q(x,a) + c / sqrt(1 + n(x,a)): an action tried less often in this state looks better, so a
+    rover that keeps meeting the same view (a trap) tries what it has not tried, while an
+    action far ahead in value is left alone."""
+    if visits is not None and exploration.count_bonus > 0.0:
+        row = row + exploration.count_bonus / np.sqrt(1.0 + visits)
     greedy = greedy_action(row, allowed)
     candidates = np.arange(row.size) if allowed is None else np.flatnonzero(allowed)
     if exploration.strategy == "epsilon_greedy":
@@ -234,13 +242,14 @@ class GoalSeekingAgent(Agent):
             step.reached_goal and rewards.light_gain == LIGHT_GAIN_BRIGHTEST_ON_ARRIVAL
         )
         if after is not None and step.sector is not None:
+            before, now = step.obs.sweep.light, step.next_obs.sweep.light
             if rewards.light_gain == LIGHT_GAIN_POTENTIAL:
-                gamma = config.learning.gamma
-                reward += gamma * max(step.next_obs.sweep.light) - max(step.obs.sweep.light)
+                gain = config.learning.gamma * max(now) - max(before)
             elif brightest:
-                reward += max(step.next_obs.sweep.light) - max(step.obs.sweep.light)
+                gain = max(now) - max(before)
             else:
-                reward += step.next_obs.sweep.light[after] - step.obs.sweep.light[step.sector]
+                gain = now[after] - before[step.sector]
+            reward += rewards.light_gain_scale * gain
         if step.reached_goal:
             reward += rewards.goal_reached
         return float(reward - rewards.step_cost)

@@ -266,10 +266,14 @@ class PriorityArbiter(Arbiter):
         """The agent's choice; a rover whose view has not changed for the repetition window
         (`repeating`) is not getting anywhere, so it explores at `repeating_epsilon` at
         least: a settled table can hold a loop that greedy choice would repeat for good."""
-        row = agents[name].table.values[states[name]]
+        table = agents[name].table
+        state = states[name]
         exploration = ctx.config.exploration
         floor = exploration.repeating_epsilon if repeating else 0.0
-        return select_action(row, exploration, ctx.runs_completed, ctx.rng, allowed, floor)
+        visits = table.visits[state] if name == "goal" else None
+        return select_action(
+            table.values[state], exploration, ctx.runs_completed, ctx.rng, allowed, floor, visits
+        )
 
     @staticmethod
     def open_sectors(percepts: Percepts, config: HumaqConfig) -> np.ndarray | None:

@@ -80,6 +80,7 @@ class ExplorationConfig:
     temperature_decay: float = field(metadata=_rng(0.0, 1.0))
     temperature_min: float = field(metadata=_rng(0.0, exclusive_min=True))
     repeating_epsilon: float = field(metadata=_rng(0.0, 1.0))
+    count_bonus: float = field(metadata=_rng(0.0))
 
     def epsilon(self, runs_completed: int) -> float:
         """Exploration probability for a run after `runs_completed` earlier runs."""
@@ -127,6 +128,7 @@ class RewardsConfig:
     light_gain: str = field(
         metadata=_rng(choices=("moved_direction", "brightest_on_arrival", "brightest", "potential"))
     )
+    light_gain_scale: float = field(metadata=_rng(0.0))
     max_range_cm: float = field(metadata=_rng(0.0, exclusive_min=True))
     speed_bonus: float = field(metadata=_rng(0.0))
     step_cost: float = field(metadata=_rng(0.0))

@@ -108,7 +108,7 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         self.bounds = SensorBounds.of(probe)
         sensors = self.bounds.box()
         self.observation_space: spaces.Space[Any] = (
-            spaces.Dict({"sensors": sensors, "state": state_space()})
+            spaces.Dict({"sensors": sensors, "state": state_space(self.humaq_config)})
             if self.settings.observation == "dict"
             else sensors
         )

@@ -15,7 +15,8 @@ import numpy as np
 from gymnasium import spaces
 
 from companion.config import CompanionConfig
-from companion.humaq.states import N_GOAL_STATES, N_HUNGER_STATES, N_OBSTACLE_STATES, Percepts
+from companion.humaq.config import HumaqConfig
+from companion.humaq.states import N_HUNGER_STATES, N_OBSTACLE_STATES, Percepts, n_goal_states
 from companion.humaq.types import N_SECTORS, Decision, Observation
 from mission.methods.base import Choice
 
@@ -110,10 +111,10 @@ class SensorBounds:
         return np.clip(values, self.low(), self.high())
 
 
-def state_space() -> spaces.MultiDiscrete:
+def state_space(config: HumaqConfig) -> spaces.MultiDiscrete:
     """The HuMAQ discrete state: (goal-seeking, obstacle-avoidance, hunger), paper Tables II,
-    IV, V."""
-    return spaces.MultiDiscrete([N_GOAL_STATES, N_OBSTACLE_STATES, N_HUNGER_STATES])
+    IV, V; the goal-seeking count follows the configuration (its clearance classes)."""
+    return spaces.MultiDiscrete([n_goal_states(config), N_OBSTACLE_STATES, N_HUNGER_STATES])
 
 
 def state_of(percepts: Percepts) -> np.ndarray:

@@ -34,7 +34,7 @@ def test_show_embedded_mission_text_and_json(capsys) -> None:
 def test_bad_user_mission_names_the_file_and_field(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text((ROOT / "sitl" / "missions" / "indoor.toml").read_text().replace(
-        "radius_m = 0.65", 'radius_m = "near"'))  # fmt: skip
+        "radius_m = 0.7 ", 'radius_m = "near" '))  # fmt: skip
     proc = subprocess.run(
         [sys.executable, "-m", "mission", "mission", "show", str(bad)],
         capture_output=True, text=True, cwd=ROOT, timeout=120,

@@ -131,7 +131,7 @@ def test_goal_reached_by_radius():
     sitl = VirtualSitl("indoor")
     lamp = sitl.mission.lamps[0]
     sitl.sim.body.x, sitl.sim.body.y = lamp.x - 0.5, lamp.y
-    assert sitl.truth().goal_reached  # 0.5 m < radius 0.65 m
+    assert sitl.truth().goal_reached  # 0.5 m < radius 0.7 m
 
 
 def test_contact_stops_the_rover_and_is_counted_once():

@@ -20,8 +20,10 @@ from companion.humaq.config import load_humaq_config
 from companion.humaq.states import perceive
 from companion.humaq.types import Observation, Sweep
 
+PAPER = {"preset": "paper"}  # these tests check the paper's rules, not the default learner's
+
 # the hand-computed numbers below use gamma 0.6 and the default beta 0.5 / (1 + n), floor 0.05
-CFG = load_humaq_config({"learning": {"gamma": 0.6}})
+CFG = load_humaq_config({**PAPER, "learning": {"gamma": 0.6}})
 
 
 def obs(light, range_cm=(255,) * 8, heading=0.0, low=False, critical=False):
@@ -92,7 +94,7 @@ def test_greedy_ties_go_to_the_lowest_action():
 
 def test_selection_never_picks_a_masked_action():
     explore_all = load_humaq_config(
-        {"exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 1.0}}
+        {**PAPER, "exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 1.0}}
     ).exploration
     rng = np.random.default_rng(3)
     row, allowed = np.array([0.0, 100.0]), np.array([True, False])
@@ -102,7 +104,7 @@ def test_selection_never_picks_a_masked_action():
 
 def test_epsilon_zero_is_greedy_and_softmax_follows_large_gaps():
     greedy_cfg = load_humaq_config(
-        {"exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 0.0}}
+        {**PAPER, "exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 0.0}}
     ).exploration
     rng = np.random.default_rng(0)
     row = np.array([1.0, 8.0, 2.0])
@@ -133,7 +135,7 @@ def test_goal_reward_is_light_gain_along_the_absolute_direction_moved():
 
 
 def test_goal_reward_scales_the_repetition_term():
-    cfg = load_humaq_config({"rewards": {"repetition_scale": 10.0}})
+    cfg = load_humaq_config({**PAPER, "rewards": {"repetition_scale": 10.0}})
     agent = GoalSeekingAgent(QTable.random(1024, 8, cfg.learning, np.random.default_rng(0)))
     before, after = obs([50] * 8), obs([50] * 8)
     assert agent.reward(step(before, after, 0), cfg) == 100.0
@@ -155,7 +157,7 @@ def test_obstacle_speed_bonus_is_off_by_default_and_scales_with_the_executed_lev
     before, after = obs([0] * 8), obs([0] * 8)
     fast = replace(step(before, after, 0), speed_level=4)
     assert agent.reward(fast, CFG) == 255 + 10  # the paper's eq. 3b: speed earns nothing
-    cfg = load_humaq_config({"learning": {"gamma": 0.6}, "rewards": {"speed_bonus": 50.0}})
+    cfg = load_humaq_config({**PAPER, "learning": {"gamma": 0.6}, "rewards": {"speed_bonus": 50.0}})
     assert agent.reward(fast, cfg) == 255 + 10 + 50.0
     slow = replace(fast, speed_level=0)
     assert agent.reward(slow, cfg) == pytest.approx(255 + 10 + 50.0 * 34.0 / 117.0)
@@ -172,7 +174,9 @@ def test_light_gain_options_read_the_brightest_sectors():
     assert agent.reward(arrived, CFG) == rep + (60 - 300) + bonus  # eq. 3a, the default
 
     def cfg(mode):
-        return load_humaq_config({"learning": {"gamma": 0.6}, "rewards": {"light_gain": mode}})
+        return load_humaq_config(
+            {**PAPER, "learning": {"gamma": 0.6}, "rewards": {"light_gain": mode}}
+        )
 
     on_arrival = cfg("brightest_on_arrival")
     assert agent.reward(arrived, on_arrival) == rep + (700 - 300) + bonus
@@ -204,7 +208,7 @@ def test_hunger_may_not_shut_down_a_healthy_rover_unless_configured():
     agent = HungerAgent(QTable.random(2, 2, CFG.learning, np.random.default_rng(0)))
     assert list(agent.allowed(0, CFG)) == [True, False]
     assert list(agent.allowed(1, CFG)) == [True, True]
-    allow = load_humaq_config({"hunger": {"allow_shutdown_when_fine": True}})
+    allow = load_humaq_config({**PAPER, "hunger": {"allow_shutdown_when_fine": True}})
     assert list(agent.allowed(0, allow)) == [True, True]
     assert (CONTINUE, SHUTDOWN) == (0, 1)
 

@@ -16,11 +16,13 @@ from companion.humaq.learner import HuMAQ
 from companion.humaq.states import perceive
 from companion.humaq.types import Observation, Sweep
 
+PAPER = {"preset": "paper"}  # these tests check the paper's rules, not the default learner's
+
 GREEDY = {
     "exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 0.0},
     "learning": {"gamma": 0.6},  # the hand-computed numbers below use it
 }
-CFG = load_humaq_config(GREEDY)
+CFG = load_humaq_config({**PAPER, **GREEDY})
 # b1 = sector 3, b2 = sector 6, b3 = sector 1
 LIGHT = (10, 50, 20, 90, 0, 0, 70, 5)
 
@@ -80,7 +82,7 @@ def test_rule_one_stands_still_when_b1_b2_b3_are_all_in_zone_zero():
 
 
 def test_rule_one_clearest_option_creeps_out_of_a_dead_end():
-    cfg = load_humaq_config({**GREEDY, "arbiter": {"all_blocked": "clearest"}})
+    cfg = load_humaq_config({**PAPER, **GREEDY, "arbiter": {"all_blocked": "clearest"}})
     blocked = (40.0, 30.0, 20.0, 30.0, 120.0, 250.0, 20.0, 40.0)
     assert PriorityArbiter.rule_one(3, percepts(blocked, cfg), cfg)[:2] == (5, True)
     assert PriorityArbiter.rule_two(4, 5, percepts(blocked, cfg), cfg, creep=True)[0] == 0
@@ -244,7 +246,9 @@ def test_arbiters_by_name_and_unknown_names():
 
 @pytest.mark.parametrize("name", ["priority", "sum_q", "w_learning"])
 def test_no_arbiter_shuts_a_healthy_rover_down(name):
-    cfg = load_humaq_config({"exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 1.0}})
+    cfg = load_humaq_config(
+        {**PAPER, "exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 1.0}}
+    )
     p = policy(cfg, arbiter=name)
     for table in (a.table for a in p.agents.values()):
         table.values[:, 0] = 1000.0  # shutdown is the favourite everywhere (joint action 0)

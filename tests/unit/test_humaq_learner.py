@@ -10,7 +10,9 @@ from companion.humaq.config import load_humaq_config
 from companion.humaq.learner import HuMAQ, PolicyStateError, describe, describe_update
 from companion.humaq.types import Observation, Policy, Sweep
 
-CFG = load_humaq_config()
+PAPER = {"preset": "paper"}  # these tests check the paper's rules, not the default learner's
+
+CFG = load_humaq_config(PAPER)
 
 
 def sweep_at(x, y, heading, lamp=(3.0, 4.0)):
@@ -71,7 +73,7 @@ def test_initial_table_is_seeded_random_in_the_configured_range():
 
 
 def test_init_offset_shifts_one_agents_initial_table():
-    cfg = load_humaq_config({"learning": {"init_offset": {"goal": 18.0}}})
+    cfg = load_humaq_config({**PAPER, "learning": {"init_offset": {"goal": 18.0}}})
     tables = HuMAQ(cfg, np.random.default_rng(3)).tables()
     assert tables["goal"].min() >= 17.0 and tables["goal"].max() < 19.0
     assert tables["obstacle"].max() < CFG.learning.init_high

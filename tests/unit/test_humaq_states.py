@@ -21,6 +21,8 @@ from companion.humaq.states import (
 )
 from companion.humaq.types import Observation, Sweep
 
+PAPER = {"preset": "paper"}  # these tests check the paper's rules, not the default learner's
+
 EDGES = (50.0, 100.0, 150.0, 200.0)
 
 
@@ -75,7 +77,7 @@ def test_dark_margin_ranks_dark_sectors_in_sector_order():
 
 
 def test_perceive_uses_the_configured_dark_margin():
-    cfg = load_humaq_config({"ranks": {"dark_margin_counts": 6.0}})
+    cfg = load_humaq_config({**PAPER, "ranks": {"dark_margin_counts": 6.0}})
     sweep = Sweep((41, 38, 43, 47, 40, 39, 52, 40), (255,) * 8, 0.0, 1.0)
     p = perceive(Observation(sweep, 8.0, battery_low=False, battery_critical=False), 0, cfg)
     assert p.ranks == (6, 3, 0)
@@ -123,7 +125,7 @@ def test_sector_toward_follows_the_absolute_heading(now, before, sector, expecte
 
 
 def test_perceive_reads_ranks_zones_and_states():
-    cfg = load_humaq_config()
+    cfg = load_humaq_config(PAPER)
     sweep = Sweep(
         light=(10, 50, 20, 90, 0, 0, 70, 5),
         range_cm=(255, 120, 30, 60, 255, 255, 255, 210),

@@ -11,10 +11,12 @@ from companion.humaq.learner import HuMAQ
 from companion.humaq.qtables import save_state
 from companion.humaq.states import goal_state
 
+PAPER = {"preset": "paper"}  # these tests check the paper's rules, not the default learner's
+
 
 def write_tables(tmp_path, arbiter="priority"):
     """An initial file and a final one where goal state (2,3,1,0) learned 'rotate 90 deg'."""
-    p = HuMAQ(load_humaq_config({"arbiter": {"name": arbiter}}), np.random.default_rng(0))
+    p = HuMAQ(load_humaq_config({**PAPER, "arbiter": {"name": arbiter}}), np.random.default_rng(0))
     initial = tmp_path / "initial.npz"
     save_state(initial, p.state_dict(), {"seed": 0})
     state = p.state_dict()

@@ -26,9 +26,11 @@ from companion.humaq.qtables import (
 )
 from companion.humaq.tablediff import table_changes
 
+PAPER = {"preset": "paper"}  # these tests check the paper's rules, not the default learner's
+
 
 def policy_state(seed=0):
-    return HuMAQ(load_humaq_config(), np.random.default_rng(seed)).state_dict()
+    return HuMAQ(load_humaq_config(PAPER), np.random.default_rng(seed)).state_dict()
 
 
 def assert_same_state(a, b):

@@ -1,0 +1,248 @@
+"""The learner's departures from the paper, each against a configuration that names it: the
+innate prior, Rule I as a mask, the dark-view wander and its delayed (SMDP) credit, the
+potential-based light gain, the clearance classes, the count bonus and the presets."""
+
+import numpy as np
+import pytest
+
+from companion.humaq.agents import GoalSeekingAgent, QTable, Transition, select_action
+from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action, make_arbiter
+from companion.humaq.config import (
+    HumaqConfigError,
+    load_humaq_config,
+    preset_dict,
+    preset_names,
+)
+from companion.humaq.learner import HuMAQ, innate_prior
+from companion.humaq.states import (
+    N_GOAL_STATES,
+    decode_goal_state,
+    n_goal_states,
+    perceive,
+    split_goal_state,
+)
+from companion.humaq.types import Observation, Sweep
+
+PAPER = {"preset": "paper"}
+GREEDY = {"exploration": {"strategy": "epsilon_greedy", "epsilon_initial": 0.0, "epsilon_min": 0.0}}
+# b1 = sector 3, b2 = sector 6, b3 = sector 1 (every sector lit above a 0 margin)
+LIGHT = (10.0, 50.0, 20.0, 90.0, 0.0, 0.0, 70.0, 5.0)
+DARK = (40.0, 41.0, 39.0, 40.0, 40.0, 41.0, 40.0, 39.0)
+
+
+def cfg(**tables):
+    """The paper preset, greedy, with `tables` laid on top."""
+    over = {**PAPER, **GREEDY}
+    for key, value in tables.items():
+        over[key] = {**over.get(key, {}), **value}
+    return load_humaq_config(over)
+
+
+def obs(light=LIGHT, range_cm=(255.0,) * 8, heading=0.0):
+    return Observation(Sweep(tuple(light), tuple(range_cm), heading, 0.0), 8.0, False, False)
+
+
+def policy(config, seed=0):
+    p = HuMAQ(config, np.random.default_rng(seed))
+    p.begin_run(0)
+    return p
+
+
+# --- presets ---------------------------------------------------------------------------------
+
+
+def test_presets_are_default_and_paper_and_the_config_names_its_preset():
+    assert preset_names()[0] == "default" and "paper" in preset_names()
+    assert load_humaq_config().preset == "default"
+    paper = load_humaq_config({"preset": "paper"})
+    assert paper.preset == "paper"
+    assert paper.learning.prior.goal_toward_brightest == 0.0
+    assert paper.rewards.light_gain == "moved_direction"
+    assert paper.arbiter.all_blocked == "stand_still" and paper.arbiter.rule_one == "fallback"
+
+
+def test_a_preset_sets_only_keys_the_defaults_have_and_user_keys_win_over_it():
+    # every key of the paper preset is a key of defaults.toml (load would fail otherwise)
+    assert set(preset_dict("paper")) <= set(load_humaq_config().to_dict())
+    over = load_humaq_config({"preset": "paper", "rewards": {"repetition_scale": 0.5}})
+    assert over.rewards.repetition_scale == 0.5 and over.rewards.light_gain == "moved_direction"
+
+
+def test_an_unknown_preset_is_an_error_naming_the_known_ones():
+    with pytest.raises(HumaqConfigError, match=r"humaq.preset: expected one of .*paper.*'nope'"):
+        load_humaq_config({"preset": "nope"})
+
+
+# --- innate prior ----------------------------------------------------------------------------
+
+
+def test_goal_prior_favours_the_rotation_toward_b1_in_every_state():
+    config = cfg(learning={"prior": {"goal_toward_brightest": 10.0}})
+    prior = innate_prior("goal", N_GOAL_STATES, make_arbiter("priority"), config)
+    for state in (0, 77, 513, N_GOAL_STATES - 1):
+        b1 = decode_goal_state(state)[0]
+        assert prior[state, b1] == 10.0 and prior[state].sum() == 10.0
+    p = policy(config)
+    d = p.decide(obs())  # b1 = sector 3: the untrained rover follows the light
+    assert d.sector == 3
+
+
+def test_obstacle_prior_rises_with_the_speed_level_and_joint_tables_get_both():
+    config = cfg(
+        learning={"prior": {"goal_toward_brightest": 10.0, "obstacle_per_speed_level": 5.0}}
+    )
+    prior = innate_prior("obstacle", 250, make_arbiter("priority"), config)
+    assert np.array_equal(prior[0], [0.0, 5.0, 10.0, 15.0, 20.0])
+    joint = innate_prior("goal", N_GOAL_STATES, make_arbiter("sum_q"), config)
+    b1 = decode_goal_state(5)[0]
+    for a in range(N_JOINT_ACTIONS):
+        move = decode_joint_action(a)
+        assert joint[5, a] == (10.0 if move is not None and move[0] == b1 else 0.0)
+
+
+def test_prior_draws_nothing_from_the_generator():
+    plain, primed = cfg(), cfg(learning={"prior": {"goal_toward_brightest": 10.0}})
+    a, b = policy(plain, 4), policy(primed, 4)
+    diff = b.tables()["goal"] - a.tables()["goal"]
+    assert set(np.unique(diff)) == {0.0, 10.0}
+    assert a.rng.random() == b.rng.random()
+
+
+# --- Rule I as a mask --------------------------------------------------------------------------
+
+
+def test_mask_lets_the_goal_agent_choose_only_open_sectors_and_value_them():
+    config = cfg(arbiter={"rule_one": "mask"})
+    p = policy(config)
+    blocked = [255.0] * 8
+    blocked[3] = 30.0  # b1 in zone 0
+    o = obs(range_cm=blocked)
+    state = perceive(o, 0, config).goal
+    table = p.agents["goal"].table.values
+    table[state] = 0.0
+    table[state, 3] = 100.0  # the blocked sector is the table's favourite
+    table[state, 5] = 20.0
+    d = p.decide(o)
+    assert d.sector == 5  # the best open sector, not Rule I's fallback to b2 = 6
+    assert not any("rule I" in n for n in d.info["actions"]["notes"])
+    # the bootstrap of the next state ignores its blocked favourite too
+    rec = p.learn(o, reached_goal=False)
+    ((_, _, old, new),) = rec.q_changes["goal"]
+    reward = rec.rewards["goal"]
+    beta = config.learning.beta(0)
+    assert new == pytest.approx(old + beta * (reward + config.learning.gamma * 20.0 - old))
+
+
+def test_paper_fallback_goes_to_the_next_bright_sector():
+    config = cfg()
+    p = policy(config)
+    blocked = [255.0] * 8
+    blocked[3] = 30.0
+    o = obs(range_cm=blocked)
+    state = perceive(o, 0, config).goal
+    table = p.agents["goal"].table.values
+    table[state] = 0.0
+    table[state, 3] = 100.0
+    assert p.decide(o).sector == 6  # b2
+
+
+# --- dark view: wander, and the delayed credit ---------------------------------------------
+
+
+def test_a_dark_view_wanders_straight_and_does_not_update_the_goal_agent():
+    config = cfg(ranks={"dark_margin_counts": 6.0}, arbiter={"dark_view": "wander"})
+    p = policy(config)
+    d = p.decide(obs(DARK))
+    assert d.sector == 0 and "no light seen: wander" in d.info["actions"]["notes"]
+    rec = p.learn(obs(DARK), reached_goal=False)
+    assert "goal" not in rec.q_changes and "obstacle" in rec.q_changes
+
+
+def test_a_choice_into_the_dark_is_credited_when_light_is_seen_again():
+    config = cfg(ranks={"dark_margin_counts": 6.0}, arbiter={"dark_view": "wander"})
+    gamma = config.learning.gamma
+    p = policy(config)
+    lit = obs(LIGHT)
+    d = p.decide(lit)
+    start = (perceive(lit, 0, config).goal, d.sector)
+    first = p.learn(obs(DARK), reached_goal=False)  # into the dark: the choice stays open
+    assert "goal" not in first.q_changes
+    p.decide(obs(DARK))
+    second = p.learn(obs(DARK), reached_goal=False)  # still dark
+    assert "goal" not in second.q_changes
+    p.decide(obs(DARK))
+    future = p.agents["goal"].table.values[perceive(lit, 0, config).goal].max()
+    third = p.learn(lit, reached_goal=False)  # light again: the first choice is credited
+    ((state, action, old, new),) = third.q_changes["goal"]
+    assert (state, action) == start
+    w = config.weights.goal
+    r = [first.info["raw_rewards"]["goal"] * w, second.info["raw_rewards"]["goal"] * w,
+         third.info["raw_rewards"]["goal"] * w]  # fmt: skip
+    target = r[0] + gamma * r[1] + gamma**2 * r[2] + gamma**3 * future
+    assert new == pytest.approx(old + config.learning.beta(0) * (target - old))
+
+
+def test_any_lit_is_always_true_with_the_papers_ranking():
+    config = cfg()
+    assert perceive(obs(DARK), 0, config).light_seen
+    margin = cfg(ranks={"dark_margin_counts": 6.0})
+    assert not perceive(obs(DARK), 0, margin).light_seen
+    assert perceive(obs(LIGHT), 0, margin).light_seen
+
+
+# --- rewards ----------------------------------------------------------------------------------
+
+
+def test_potential_light_gain_is_gamma_times_after_minus_before_less_the_step_cost():
+    config = cfg(rewards={"light_gain": "potential", "repetition_scale": 0.0, "step_cost": 2.0})
+    agent = GoalSeekingAgent(QTable(np.zeros((1024, 8)), np.zeros((1024, 8), int)))
+    before, after = obs(LIGHT), obs(tuple(v + 30.0 for v in LIGHT))
+    step = Transition(before, after, perceive(before, 0, config), perceive(after, 0, config),
+                      sector=3, shutdown=False, reached_goal=False)  # fmt: skip
+    gamma = config.learning.gamma
+    assert agent.reward(step, config) == pytest.approx(gamma * 120.0 - 90.0 - 2.0)
+
+
+# --- clearance classes ---------------------------------------------------------------------
+
+
+def test_clearance_classes_split_the_goal_state_by_b1s_range():
+    config = cfg(ranks={"b1_clearance_edges_cm": [50.0, 200.0]})
+    assert n_goal_states(config) == 3 * N_GOAL_STATES
+    near = [255.0] * 8
+    near[3] = 120.0  # b1 = sector 3 at 1.2 m
+    paper_state = perceive(obs(), 0, cfg()).goal
+    assert perceive(obs(), 0, config).goal == paper_state + 2 * N_GOAL_STATES
+    assert split_goal_state(perceive(obs(range_cm=near), 0, config).goal) == (1, paper_state)
+    assert policy(config).tables()["goal"].shape == (3 * N_GOAL_STATES, 8)
+
+
+# --- count bonus ----------------------------------------------------------------------------
+
+
+def test_count_bonus_turns_a_choice_toward_the_less_tried_action():
+    config = cfg(exploration={"count_bonus": 3.0})
+    row = np.array([10.0, 9.0, 0.0])
+    rng = np.random.default_rng(0)
+    tried = np.array([100, 0, 0])
+    pick = select_action(row, config.exploration, 0, rng, visits=tried)
+    assert pick.action == 1  # 10 + 0.3 < 9 + 3
+    assert select_action(row, config.exploration, 0, rng).action == 0  # no visits: no bonus
+
+
+# --- the joint arbiters obey Rules I and II ----------------------------------------------------
+
+
+@pytest.mark.parametrize("arbiter", ["sum_q", "w_learning"])
+def test_joint_arbiters_never_drive_into_zone_zero_nor_above_the_zone_cap(arbiter):
+    config = load_humaq_config({**PAPER, "arbiter": {"name": arbiter}})
+    p = policy(config, seed=3)
+    near = [255.0, 30.0, 120.0, 30.0, 255.0, 60.0, 255.0, 30.0]  # zones 4 0 2 0 4 1 4 0
+    caps = config.zones.speed_cap_by_zone
+    for _ in range(200):  # set A explores at random: every allowed move gets its chance
+        o = obs(range_cm=near)
+        d = p.decide(o)
+        if d.sector is not None:
+            zone = perceive(o, 0, config).sector_zones[d.sector]
+            assert zone > 0 and d.speed_level <= caps[zone]
+        p.learn(o, reached_goal=False)
