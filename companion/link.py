@@ -613,6 +613,31 @@ def _split_serial(url: str) -> tuple[str, int]:
     return url, 115200
 
 
+_URL_HELP: Final = (
+    "expected tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial DEVICE,BAUD "
+    "(e.g. /dev/ttyAMA0,921600)"
+)
+_UDP_PREFIXES: Final = ("udpin:", "udpout:", "udp:")
+
+
+def check_url(url: str) -> str:
+    """The URL's kind ('tcp', 'udp', 'serial'), or LinkError saying what was expected: a
+    malformed URL is bad input, found before anything is opened."""
+    if url.startswith("tcp:") or url.startswith(_UDP_PREFIXES):
+        kind = "tcp" if url.startswith("tcp:") else "udp"
+        host, _, port = url.split(":", 1)[1].rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise LinkError(f"link URL {url!r}: {_URL_HELP}")
+        return kind
+    device, _, baud = url.partition(",")
+    if device.startswith("/dev/") or device.upper().startswith("COM") or baud:
+        _split_serial(url)  # the baud must be an integer
+        if not device:
+            raise LinkError(f"link URL {url!r}: {_URL_HELP}")
+        return "serial"
+    raise LinkError(f"link URL {url!r}: {_URL_HELP}")
+
+
 def open_link(
     url: str,
     identity: Identity | None = None,
@@ -623,14 +648,7 @@ def open_link(
 ) -> Link:
     """Open a link from a pymavlink-style URL: tcp:HOST:PORT, udpin:, udpout:, DEVICE,BAUD."""
     kw: dict[str, Any] = {"identity": identity, "signing": signing, "recorder": recorder}
-    if url.startswith("tcp:"):
+    if check_url(url) == "tcp":
         host, _, port = url[4:].rpartition(":")
-        if not host or not port.isdigit():
-            raise LinkError(f"link URL {url!r}: expected tcp:HOST:PORT")
         return TcpLink(host, int(port), connect_timeout_s=connect_timeout_s, **kw)
-    if url.startswith(("udpin:", "udpout:", "udp:")) or "," in url or url.startswith("/dev/"):
-        return MavutilLink(url, **kw)
-    raise LinkError(
-        f"link URL {url!r}: expected tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT "
-        "or a serial DEVICE,BAUD (e.g. /dev/ttyAMA0,921600)"
-    )
+    return MavutilLink(url, **kw)
