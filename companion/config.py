@@ -61,6 +61,7 @@ class IdentityConfig:
     autopilot_sysid: int
     autopilot_compid: int
     vehicle_type: int
+    autopilot_type: int
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final
 
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.config import CompanionConfig
@@ -27,6 +28,10 @@ GUIDED: Final = 15
 HOLD: Final = 4
 MODE_NAMES: Final = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
               7: "SIMPLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED"}  # fmt: skip
+
+# every custom_mode a Rover HEARTBEAT can carry (pymavlink's table of ArduPilot Rover's modes):
+# a number outside it is not a mode change but garbage or another vehicle
+ROVER_MODES: Final = frozenset(mavutil.mode_mapping_rover)
 
 ACK_NAMES: Final = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
              4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}  # fmt: skip
@@ -151,6 +156,8 @@ class Vehicle:
         self.async_failures: list[str] = []
         self.stalls = 0
         self.telemetry_rejected = 0  # implausible messages dropped (see _SANE and _agreeing)
+        self.heartbeats_refused = 0  # of those: autopilot heartbeats no Rover sends
+        self.refused_heartbeat: Any = None  # the last of them (what connect() reports)
         self._leap: list[float] = []  # consecutive time_boot_ms leaps awaiting confirmation
         self._behind: list[float] = []  # consecutive time_boot_ms far behind the clock
         self.clock_rebases = 0  # times the clock was re-based to a confirmed earlier time
@@ -228,9 +235,26 @@ class Vehicle:
         """What a message type meets: its plausibility check (see `_SANE`), then its handlers
         in order, the facade's and then the sensors'."""
         handlers = (self._handlers.get(mtype), self.sensors.handler_for(mtype))
-        route = (_SANE.get(mtype), tuple(h for h in handlers if h is not None))
+        sane = self._heartbeat_plausible if mtype == "HEARTBEAT" else _SANE.get(mtype)
+        route = (sane, tuple(h for h in handlers if h is not None))
         self._routes[mtype] = route
         return route
+
+    def _heartbeat_plausible(self, msg: Any) -> bool:
+        """Whether an autopilot HEARTBEAT is one this vehicle could send: its type and
+        autopilot are the configured ones and its custom_mode is a Rover mode. Anything else
+        (a CRC-valid garbage frame, another vehicle with our ids) is refused and counted, never
+        taken as a mode change; a genuine change (HOLD by a pilot) passes and ends control."""
+        ident = self.config.identity
+        if (
+            msg.type == ident.vehicle_type
+            and msg.autopilot == ident.autopilot_type
+            and msg.custom_mode in ROVER_MODES
+        ):
+            return True
+        self.heartbeats_refused += 1
+        self.refused_heartbeat = msg
+        return False
 
     def _check_link_alive(self) -> None:
         """After an empty receive: LinkLost once the autopilot has been silent too long."""
@@ -478,13 +502,17 @@ class Vehicle:
         while self._wall() < deadline:
             msg = self.pump_connecting()
             if msg is not None and msg.get_type() == "HEARTBEAT":
-                if msg.type != ident.vehicle_type:
-                    raise ConnectError(
-                        f"autopilot {ident.autopilot_sysid}/{ident.autopilot_compid} reports "
-                        f"vehicle type {msg.type}, expected {ident.vehicle_type} "
-                        "(MAV_TYPE_GROUND_ROVER): is this an ArduPilot Rover?"
-                    )
                 return
+        if self.refused_heartbeat is not None:
+            hb = self.refused_heartbeat
+            raise ConnectError(
+                f"autopilot {ident.autopilot_sysid}/{ident.autopilot_compid} sent "
+                f"{self.heartbeats_refused} HEARTBEAT(s) but none a Rover sends: vehicle type "
+                f"{hb.type}, autopilot {hb.autopilot}, mode {hb.custom_mode}; expected vehicle "
+                f"type {ident.vehicle_type} (MAV_TYPE_GROUND_ROVER), autopilot "
+                f"{ident.autopilot_type} (ARDUPILOTMEGA) and a Rover mode number: "
+                "is this an ArduPilot Rover?"
+            )
         c = self.link.counters
         if c.bytes_received == 0:
             seen = "no bytes at all (wrong port/baud, or SERIALn_PROTOCOL is not MAVLink2)"
@@ -495,7 +523,7 @@ class Vehicle:
             )
             seen = (
                 f"heartbeats only from {others}; set identity.autopilot_sysid/compid "
-                "(and identity.sysid) to the vehicle's SYSID_THISMAV"
+                "(and identity.sysid) to the vehicle's MAV_SYSID (SYSID_THISMAV before 4.7)"
             )
         elif c.received == 0 and c.foreign_ignored == 0:
             seen = f"{c.bytes_received} bytes but no valid MAVLink frame ({c.bad_frames} bad)"

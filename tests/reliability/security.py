@@ -75,11 +75,29 @@ class IntruderRun:
         return not self.problems
 
 
-def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
-    """A run with other systems' packets mixed into the autopilot's stream."""
+def implausible_heartbeat_frames() -> list[tuple[str, bytes]]:
+    """CRC-valid HEARTBEATs from the autopilot's own ids that no Rover sends: believed, each
+    would end the run as "vehicle left GUIDED control"."""
+    autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    armed = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+    def beat(vehicle_type: int, kind: int, mode: int) -> bytes:
+        return bytes(mavlink.MAVLink_heartbeat_message(vehicle_type, kind, armed, mode, 4, 3)
+                     .pack(autopilot))  # fmt: skip
+
+    return [
+        ("mode 2294388616 (no Rover mode)", beat(10, 3, 2294388616)),
+        ("mode 13 (no Rover mode)", beat(10, 3, 13)),
+        ("a quadrotor's heartbeat in HOLD", beat(2, 3, HOLD)),
+        ("a PX4 autopilot's heartbeat in HOLD", beat(10, 12, HOLD)),
+    ]
+
+
+def _injected_run(workdir: Path, frames: list[bytes], seed: int) -> tuple[int, Any, Any, list]:
+    """A run with `frames` mixed into the autopilot's stream, one after every INJECT_EVERY
+    of its frames until the companion leaves control: (injected, summary, result, lights)."""
     workdir.mkdir(parents=True, exist_ok=True)
     cfg = write_config(workdir / "companion.toml", companion_tables())
-    frames = [f for _, f in intruder_frames()]
     sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
     proxy = Proxy(sim.port)
     state = {"n": 0, "stop": False}
@@ -102,14 +120,19 @@ def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
         comp.close()
         proxy.close()
         sim.close()
-    s = result.summary
     lights = [
         x
         for line in (workdir / "run" / "updates.jsonl").read_text().splitlines()
         for x in json.loads(line)["sweep"]["light"]
     ]
+    return proxy.injected, result.summary, result, lights
+
+
+def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
+    """A run with other systems' packets mixed into the autopilot's stream."""
+    injected, s, result, lights = _injected_run(workdir, [f for _, f in intruder_frames()], seed)
     run = IntruderRun(
-        injected=proxy.injected,
+        injected=injected,
         ignored=int(s.get("link", {}).get("foreign_ignored", -1)),
         end_reason=s.get("end_reason"),
         returncode=result.returncode,
@@ -122,6 +145,26 @@ def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
         run.problems.append(f"{run.injected} intruder packets, {run.ignored} counted as ignored")
     if not run.max_light < 1000:
         run.problems.append(f"an intruder's light reading reached the sweep ({run.max_light})")
+    return run
+
+
+def implausible_heartbeats(workdir: Path, seed: int = 4) -> IntruderRun:
+    """A run with implausible HEARTBEATs of the autopilot's own ids in its stream: refused
+    and counted (summary rejected.heartbeat), never obeyed."""
+    frames = [f for _, f in implausible_heartbeat_frames()]
+    injected, s, result, lights = _injected_run(workdir, frames, seed)
+    run = IntruderRun(
+        injected=injected,
+        ignored=int(s.get("rejected", {}).get("heartbeat", -1)),
+        end_reason=s.get("end_reason"),
+        returncode=result.returncode,
+        max_light=max(lights, default=math.nan),
+        updates=int(s.get("updates", 0)),
+    )
+    if run.end_reason != "update_limit" or run.returncode != 0:
+        run.problems.append(f"run ended {run.end_reason} ({s.get('detail')}): a heartbeat got in")
+    if run.ignored != run.injected:
+        run.problems.append(f"{run.injected} heartbeats injected, {run.ignored} refused")
     return run
 
 

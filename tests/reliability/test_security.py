@@ -4,13 +4,26 @@ from __future__ import annotations
 
 import pytest
 
-from tests.reliability.security import PILOT_CASES, intruders, pilot_takes_over, signing
+from tests.reliability.security import (
+    PILOT_CASES,
+    implausible_heartbeats,
+    intruders,
+    pilot_takes_over,
+    signing,
+)
 
 
 def test_other_systems_packets_are_ignored_counted_and_change_nothing(tmp_path) -> None:
     run = intruders(tmp_path)
     assert run.safe, run.problems
     assert run.injected > 0 and run.ignored == run.injected  # every one, exactly
+    assert run.end_reason == "update_limit" and run.updates == 6
+
+
+def test_implausible_autopilot_heartbeats_are_refused_counted_and_not_obeyed(tmp_path) -> None:
+    run = implausible_heartbeats(tmp_path)
+    assert run.safe, run.problems
+    assert run.injected > 0 and run.ignored == run.injected  # every one refused, counted
     assert run.end_reason == "update_limit" and run.updates == 6
 
 

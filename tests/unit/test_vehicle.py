@@ -191,7 +191,9 @@ def test_connect_errors_say_what_was_seen(tcp_peer):
     link = open_link(copter.url)
     try:
         copter.send_bytes(payload)
-        with pytest.raises(ConnectError, match="vehicle type 2, expected 10"):
+        with pytest.raises(
+            ConnectError, match=r"vehicle type 2, autopilot 3, mode 0; expected vehicle type 10"
+        ):
             Vehicle(link, cfg, Sensors(cfg.sensors)).connect()
     finally:
         link.close()
