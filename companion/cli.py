@@ -1,11 +1,7 @@
 """`humaq companion`: one HuMAQ run against a vehicle (real rover, ArduPilot SITL, or ours).
 
-Exit codes:
-  0  the run completed: goal reached, update limit, or Hunger shut down
-  1  the run ended abnormally: loss of control, link lost, watchdog, vehicle error
-  2  bad input: arguments, configuration file, Q-table file
-  3  no usable vehicle: cannot connect, or preflight failed (the message says what to fix)
-  130 interrupted (SIGINT/SIGTERM); tables are saved and the vehicle left in HOLD
+Everything the run needs is checked before it takes control: the link URL, the configuration,
+the Q-table file (readable and writable) and the run directory; then the vehicle's preflight.
 """
 
 from __future__ import annotations
@@ -22,6 +18,15 @@ from typing import Any
 
 import numpy as np
 
+from companion.cli_common import (
+    EXIT_BAD_INPUT,
+    EXIT_CODES_HELP,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_NO_VEHICLE,
+    EXIT_OK,
+    HelpFormatter,
+)
 from companion.config import CompanionConfig, ConfigError, load_config, with_overrides
 from companion.controller import (
     CONNECT_FAILED,
@@ -37,9 +42,17 @@ from companion.humaq.config import HumaqConfigError, load_humaq_config
 from companion.humaq.learner import HuMAQ, PolicyStateError, describe_update
 from companion.humaq.qtables import QTableError
 from companion.humaq.types import Observation, UpdateRecord
-from companion.link import Identity, Link, LinkError, Signing, load_signing_key, open_link
+from companion.link import (
+    Identity,
+    Link,
+    LinkError,
+    Signing,
+    check_url,
+    load_signing_key,
+    open_link,
+)
+from companion.record import RunPathError, check_run_dir, check_table_path
 
-EXIT_OK, EXIT_ABNORMAL, EXIT_BAD_INPUT, EXIT_NO_VEHICLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 DEFAULT_QTABLES = "qtables.npz"
 DEFAULT_RUNS = "runs"
 
@@ -56,7 +69,9 @@ def signing_of(cfg: CompanionConfig) -> Signing | None:
 
 
 def link_opener(cfg: CompanionConfig, url: str) -> Callable[[], Link]:
-    """A function that (re)opens the configured link; used at start and after link loss."""
+    """A function that (re)opens the configured link; used at start and after link loss.
+    A malformed URL or signing key is a LinkError here, before anything is opened."""
+    check_url(url)
     identity, signing = identity_of(cfg), signing_of(cfg)
     return lambda: open_link(
         url, identity, signing=signing, connect_timeout_s=cfg.link.connect_timeout_s
@@ -84,7 +99,7 @@ def exit_code(summary: RunSummary) -> int:
         return EXIT_INTERRUPTED
     if summary.end_reason in (PREFLIGHT, CONNECT_FAILED):
         return EXIT_NO_VEHICLE
-    return EXIT_ABNORMAL
+    return EXIT_FAILED
 
 
 @contextmanager
@@ -122,11 +137,17 @@ def run_once(
     try:
         policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
         opener = link_opener(cfg, url)
+        if qtables is not None:
+            check_table_path(qtables)  # writable now, or the run's learning would be lost
+        check_run_dir(run_dir)
     except HumaqConfigError as exc:  # the [humaq] table of the user's config file
         print(f"humaq companion: {cfg.source}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except LinkError as exc:
+    except (LinkError, RunPathError) as exc:
         print(f"humaq companion: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (QTableError, PolicyStateError) as exc:
+        print(f"humaq companion: Q-table file: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         link = opener()
@@ -155,6 +176,9 @@ def run_once(
     except (QTableError, PolicyStateError) as exc:
         print(f"humaq companion: Q-table file: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RunPathError as exc:
+        print(f"humaq companion: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     finally:
         link.close()
     code = exit_code(summary)
@@ -175,18 +199,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="humaq companion",
         description="One HuMAQ run: sweep, learn, steer an ArduPilot Rover in GUIDED.",
-        epilog=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1] + "\n" + EXIT_CODES_HELP,
+        formatter_class=HelpFormatter,
     )
-    p.add_argument("--connect", metavar="URL", help="tcp:HOST:PORT, udpin:, udpout:, DEV,BAUD")
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        help="tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial DEVICE,BAUD "
+        "(e.g. /dev/ttyAMA0,921600) (default: [link] url of the config, tcp:127.0.0.1:5760)",
+    )
     p.add_argument("--config", metavar="FILE", help="TOML overlaying companion/defaults.toml")
     p.add_argument(
         "--qtables",
         metavar="FILE",
         default=DEFAULT_QTABLES,
-        help=f"Q-table file carried between runs (default {DEFAULT_QTABLES})",
+        help="Q-table file carried between runs",
     )
-    p.add_argument("--run-dir", metavar="DIR", help="run record (default runs/<UTC time>)")
+    p.add_argument("--run-dir", metavar="DIR", help="run record (default: runs/<UTC time>)")
     p.add_argument("--max-updates", type=int, metavar="N", help="end after N updates")
     p.add_argument("--seed", type=int, metavar="N", help="seed of all randomness")
     p.add_argument("--goal-threshold", type=float, metavar="X", help="light reading = goal")

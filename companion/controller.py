@@ -19,7 +19,14 @@ from companion.config import CompanionConfig
 from companion.head import Head, SensorTimeout
 from companion.humaq.types import Decision, Observation, Policy, Sweep, UpdateRecord
 from companion.link import Link, LinkError, LinkLost
-from companion.record import RunRecord, describe_policy, load_policy, save_policy
+from companion.record import (
+    RunRecord,
+    check_run_dir,
+    check_table_path,
+    describe_policy,
+    load_policy,
+    save_policy,
+)
 from companion.sensors import Sensors
 from companion.vehicle import (
     GUIDED,
@@ -440,9 +447,16 @@ def run_mission(
     run.json entries from the caller (the mission it ran). `wall_clock`: every Vehicle's
     wall clock (heartbeat rate, link-loss timer, stall watchdog); replay passes a still one.
     `wall_sleep`: the reconnect backoff's sleep (replay: none).
+
+    Before anything is sent: the table file must be writable and the run directory makable
+    (RunPathError otherwise), and the tables must load (QTableError).
     """
     wall_start = time.perf_counter()
     qpath = Path(qtables_path) if qtables_path is not None else None
+    if qpath is not None:
+        check_table_path(qpath)
+    if run_dir is not None:
+        check_run_dir(Path(run_dir))
     loaded = load_policy(policy, qpath)
     record = None
     if run_dir is not None:
@@ -542,6 +556,7 @@ def run_mission(
             stop_after_messages=run.stop_after_messages,
             rejected={
                 "telemetry": v.telemetry_rejected,
+                "heartbeat": v.heartbeats_refused,
                 "battery": run.sensors.battery.rejected,
                 "light": getattr(run.sensors.light, "rejected", 0),
                 "light_other_names": getattr(run.sensors.light, "other_names", 0),

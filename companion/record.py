@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,7 @@ from companion.config import CompanionConfig, dump_toml
 from companion.humaq import qtables
 from companion.humaq.learner import HuMAQ
 from companion.humaq.types import Observation, Policy, UpdateRecord
+from companion.tablefile import check_table_archive
 from companion.tlog import TlogWriter
 
 RUN_RECORD_VERSION = 1
@@ -45,6 +48,45 @@ def to_json_line(obj: Any) -> str:
     return json.dumps(obj, default=_json_default, separators=(",", ":"), allow_nan=False)
 
 
+class RunPathError(Exception):
+    """A file or directory the run must write cannot be written: found before the vehicle is
+    touched, so no run takes control and then loses what it learned."""
+
+
+def check_table_path(path: Path) -> None:
+    """The Q-table file can be saved where it is: its directory exists and takes a new file
+    (the save is a temporary file renamed over it), and the path is not a directory."""
+    parent = path.parent
+    if path.is_dir():
+        raise RunPathError(f"Q-table file {path}: expected a file, found a directory")
+    if not parent.is_dir():
+        raise RunPathError(
+            f"Q-table file {path}: directory {parent} does not exist "
+            "(create it, or give --qtables a path in an existing directory)"
+        )
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".probe")
+    except OSError as exc:
+        raise RunPathError(
+            f"Q-table file {path}: cannot write in {parent} ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_run_dir(run_dir: Path) -> None:
+    """The run directory can be made (or exists) and takes files."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=run_dir, prefix=".probe.")
+    except OSError as exc:
+        raise RunPathError(
+            f"run directory {run_dir}: cannot create or write it ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+
+
 def load_policy(policy: Policy, path: Path | None) -> str:
     """Load the Q-table file into `policy`: 'loaded', or 'fresh' if the file does not exist.
 
@@ -53,6 +95,7 @@ def load_policy(policy: Policy, path: Path | None) -> str:
     """
     if path is None or not path.exists():
         return "fresh"
+    check_table_archive(path, carried=True)
     state, _meta = qtables.load_state(path)
     try:
         policy.load_state_dict(state)
