@@ -10,16 +10,20 @@ against an initial table when `--against` names one.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from companion.cli_common import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK, HelpFormatter
 from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action
 from companion.humaq.learner import POLICY_SCHEMA
 from companion.humaq.qtables import QTableError, load_state, read_header
 from companion.humaq.states import decode_goal_state, decode_obstacle_state
 from companion.humaq.tablediff import table_changes
+from companion.tablefile import check_table_archive, read_only_message
 
 AGENTS = ("goal", "obstacle", "hunger")
 AGENT_TITLES = {
@@ -40,21 +44,32 @@ class CliError(Exception):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `humaq qtable`; returns the process exit code."""
+    """Entry point of `humaq qtable`; returns the process exit code (2: bad input)."""
     parser = _parser()
     args = parser.parse_args(argv)
     try:
-        print(show(args.file, agents=args.agent, top=args.top, against=args.against))
+        if args.json:
+            data = show_json(args.file, agents=args.agent, top=args.top, against=args.against)
+            print(json.dumps(data), flush=True)
+        else:
+            print(show(args.file, agents=args.agent, top=args.top, against=args.against))
     except (CliError, QTableError) as exc:
         print(f"humaq qtable: error: {exc}", file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_BAD_INPUT
+    return EXIT_OK
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="humaq qtable", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="humaq qtable", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
-    show_p = sub.add_parser("show", help="print a Q-table file like the paper's Fig. 12")
+    show_p = sub.add_parser(
+        "show",
+        help="print a Q-table file like the paper's Fig. 12",
+        epilog=EXIT_CODES_HELP,
+        formatter_class=HelpFormatter,
+    )
     show_p.add_argument("file", help="a Q-table file (.npz) written by the companion")
     show_p.add_argument(
         "--agent", choices=AGENTS, action="append", help="only this agent (repeatable)"
@@ -63,10 +78,13 @@ def _parser() -> argparse.ArgumentParser:
         "--top",
         type=_positive_int,
         default=20,
-        help="states listed per agent, most visited first (default 20)",
+        help="states listed per agent, most visited first",
     )
     show_p.add_argument(
         "--against", metavar="INITIAL", help="count entries increased/decreased vs this file"
+    )
+    show_p.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the table"
     )
     return parser
 
@@ -81,23 +99,86 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _load(path: str) -> dict[str, Any]:
+    """A table file only read: damage is reported for that purpose (never 'delete it')."""
+    try:
+        check_table_archive(Path(path), carried=False)
+        state, _ = load_state(path)
+    except QTableError as exc:
+        raise CliError(read_only_message(str(exc), Path(path))) from None
+    _check_policy(state, path)
+    return state
+
+
+def _loaded(
+    path: str, against: str | None
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any] | None]:
+    """(state, header, changes vs `against` or None) of the file to show."""
+    state = _load(path)
+    header = read_header(path)
+    if against is None:
+        return state, header, None
+    reference = _load(against)
+    if reference.get("arbiter") != state.get("arbiter"):
+        raise CliError(
+            f"{against}: expected tables of arbiter {state.get('arbiter')!r} like {path}, "
+            f"got {reference.get('arbiter')!r}"
+        )
+    return state, header, table_changes(reference, state)
+
+
+def show_json(
+    path: str, agents: list[str] | None = None, top: int = 20, against: str | None = None
+) -> dict[str, Any]:
+    """What `humaq qtable show --json` prints: the summary and, per agent, the listed rows."""
+    state, header, changes = _loaded(path, against)
+    out: dict[str, Any] = {
+        "file": path,
+        "format": header["format"],
+        "version": header["version"],
+        "arbiter": state.get("arbiter"),
+        "runs_completed": state.get("runs_completed"),
+        "updates_total": state.get("updates_total"),
+        "meta": header.get("meta") or {},
+        "agents": {},
+    }
+    for name in agents or AGENTS:
+        entry = state["agents"][name]
+        q, visits = np.asarray(entry["q"]), np.asarray(entry["visits"])
+        agent: dict[str, Any] = {
+            "states": int(q.shape[0]),
+            "actions": int(q.shape[1]),
+            "states_visited": int((visits.sum(axis=1) > 0).sum()),
+            "entries_updated": int((visits > 0).sum()),
+            "updates": int(visits.sum()),
+            "rows": [
+                {
+                    "state": int(x),
+                    "percepts": _percepts(name, int(x)),
+                    "visits": int(visits[x].sum()),
+                    "q": [float(v) for v in q[x]],
+                    "greedy": int(np.argmax(q[x])),
+                }
+                for x in _rows(visits, top)
+            ],
+        }
+        if changes is not None:
+            c = changes[name]
+            agent["against"] = {
+                "file": against,
+                "increased": c.increased,
+                "decreased": c.decreased,
+                "total_changed": c.total_changed,
+            }
+        out["agents"][name] = agent
+    return out
+
+
 def show(
     path: str, agents: list[str] | None = None, top: int = 20, against: str | None = None
 ) -> str:
     """The text `humaq qtable show` prints."""
-    state, _ = load_state(path)
-    _check_policy(state, path)
-    header = read_header(path)
-    reference = None
-    if against is not None:
-        reference, _ = load_state(against)
-        _check_policy(reference, against)
-        if reference.get("arbiter") != state.get("arbiter"):
-            raise CliError(
-                f"{against}: expected tables of arbiter {state.get('arbiter')!r} like {path}, "
-                f"got {reference.get('arbiter')!r}"
-            )
-    changes = table_changes(reference, state) if reference is not None else None
+    state, header, changes = _loaded(path, against)
     lines = _summary(path, state, header)
     for name in agents or AGENTS:
         entry = state["agents"][name]

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from companion import cli as companion_cli
+from companion.cli_common import EXIT_CODES_HELP, HelpFormatter
 from companion.config import ConfigError, load_config, with_overrides
 from mission.runner import mission_ref
 from sitl.missions import MissionError, load_mission
@@ -86,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="humaq demo",
         description="Simulator + companion on an embedded mission over local TCP.",
+        epilog=EXIT_CODES_HELP,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--mission", default=DEFAULT_MISSION, help="embedded name or TOML file")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")

@@ -13,6 +13,7 @@ import sys
 from dataclasses import asdict
 from typing import Any
 
+from companion.cli_common import EXIT_CODES_HELP, HelpFormatter
 from sitl.missions import Mission, MissionError, list_missions, load_mission
 
 
@@ -68,7 +69,10 @@ def _show_text(m: Mission) -> str:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="humaq mission", description="List the embedded missions or show / check one."
+        prog="humaq mission",
+        description="List the embedded missions or show / check one.",
+        epilog=EXIT_CODES_HELP,
+        formatter_class=HelpFormatter,
     )
     sub = parser.add_subparsers(dest="action", required=True)
     ls = sub.add_parser("list", help="the embedded missions, one line each")

@@ -173,6 +173,13 @@ def replay_path(
     run.seed, as `humaq companion` starts it."""
     settings = settings or load_settings()
     inputs = resolve_inputs(source, config_path=config, qtables_path=qtables)
+    if verify and not inputs.can_rerun:
+        raise ReplayError(
+            f"{source}: --verify needs the run's configuration to re-run the controller "
+            "and compare its commands with the log: give the run directory the companion "
+            "wrote (with config.toml, qtables_initial.npz and qtables_final.npz), or --config "
+            "FILE [--qtables FILE] with this tlog"
+        )
     alternative = inputs.run_dir is not None and (qtables is not None or config is not None)
     ident = _identity(inputs.config, settings)
     companion = (ident.sysid, ident.compid)

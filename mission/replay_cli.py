@@ -5,7 +5,8 @@ update (sweep, states, decision, rewards), how the run ended and what the log he
 --qtables/--config on a run directory it evaluates other tables or settings on the recorded
 sweeps (what-if); on a bare tlog they are the recorded run's own inputs.
 
-Exit codes: 0 replayed (and verified), 1 --verify found mismatches, 2 bad input.
+Exit codes (the humaq convention): 0 replayed (and verified), 1 --verify found
+mismatches, 2 bad input.
 Nothing is written except the plots: the run directory and tables are only read.
 """
 
@@ -17,6 +18,13 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from companion.cli_common import (
+    EXIT_BAD_INPUT,
+    EXIT_CODES_HELP,
+    EXIT_FAILED,
+    EXIT_OK,
+    HelpFormatter,
+)
 from companion.humaq import describe_update
 from mission.replay import ReplayError, ReplayResult, replay_path
 from mission.replay_settings import ReplaySettingsError, load_settings
@@ -25,17 +33,15 @@ from mission.replay_telemetry import summary_lines
 if TYPE_CHECKING:
     from sitl.missions import Mission
 
-EXIT_OK = 0
-EXIT_MISMATCH = 1
-EXIT_BAD_INPUT = 2
+EXIT_MISMATCH = EXIT_FAILED  # --verify found mismatches
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="humaq replay",
         description="Mission log replay and verification of a recorded HuMAQ run.",
-        epilog=__doc__.split("\n\n", 2)[2],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 2)[2] + "\n" + EXIT_CODES_HELP,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("source", metavar="RUN_DIR|TLOG", help="a run directory or a tlog file")
     p.add_argument(

@@ -13,6 +13,7 @@ from typing import Any
 
 from companion.config import CompanionConfig, ConfigError, load_config
 from companion.humaq import QTableError, load_state
+from companion.tablefile import check_table_archive, read_only_message
 
 TLOG_NAME = "mavlink.tlog"
 CONFIG_NAME = "config.toml"
@@ -45,10 +46,12 @@ class RunInputs:
 
 
 def load_tables(path: Path) -> dict[str, Any]:
+    """A table replay only reads: a damaged file is an error that never advises deleting it."""
     try:
+        check_table_archive(path, carried=False)
         state, _meta = load_state(path)
     except QTableError as exc:
-        raise ReplayError(str(exc)) from None
+        raise ReplayError(read_only_message(str(exc), path)) from None
     return state
 
 

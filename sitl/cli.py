@@ -21,10 +21,23 @@ DEFAULT_MISSION = "indoor"
 DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Each option's default in its help, except where there is none to show (None, flags).
+    (companion.cli_common has the same for the other commands; sitl never imports it.)"""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="humaq sitl",
         description="Serve a simulated ArduPilot Rover (4.6/4.7 behaviour) over MAVLink/TCP.",
+        epilog="exit codes (the humaq convention): 0 stopped by SIGINT/SIGTERM, 2 bad input "
+        "(arguments, mission, configuration)",
+        formatter_class=_HelpFormatter,
     )
     ap.add_argument("--mission", default=DEFAULT_MISSION, help="embedded mission name or file")
     ap.add_argument("--listen", default=DEFAULT_LISTEN, help="tcp:HOST:PORT (PORT 0 = any free)")

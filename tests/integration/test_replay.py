@@ -422,3 +422,25 @@ def test_baseline_run_gives_telemetry_and_says_why(tmp_path):
     assert result.mode == "telemetry" and result.updates == 0
     assert len(result.telemetry.sweeps) >= run.updates
     assert any("policy is Phototaxis" in note for note in result.notes), result.notes
+
+
+def test_verify_on_a_bare_tlog_says_what_it_needs(virtual_run, tmp_path):
+    tlog = tmp_path / "flight.tlog"
+    tlog.write_bytes((virtual_run / "mavlink.tlog").read_bytes())
+    with pytest.raises(ReplayError, match=r"--verify needs the run's configuration"):
+        replay_path(tlog, verify=True)
+    proc = _cli(str(tlog), "--verify")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "give the run directory" in proc.stderr and "--config FILE" in proc.stderr
+    with_config = replay_path(tlog, verify=True, config=virtual_run / "config.toml",
+                              qtables=virtual_run / "qtables_initial.npz")  # fmt: skip
+    assert with_config.mode == "verify" and with_config.commands_compared > 0
+
+
+def test_a_damaged_what_if_table_is_an_error_that_never_says_delete(virtual_run, tmp_path):
+    damaged = tmp_path / "other.npz"
+    damaged.write_bytes((virtual_run / "qtables_final.npz").read_bytes()[:300])  # truncated
+    proc = _cli(str(virtual_run), "--qtables", str(damaged))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "other.npz: not a Q-table file" in proc.stderr and "300 bytes" in proc.stderr
+    assert "delete" not in proc.stderr and "pickle" not in proc.stderr

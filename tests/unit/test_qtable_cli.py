@@ -1,5 +1,6 @@
 """`humaq qtable show`: the Fig. 12-style table, summary, filters and clean errors."""
 
+import json
 import subprocess
 import sys
 
@@ -57,14 +58,42 @@ def test_show_joint_action_tables(tmp_path, capsys):
     assert "250 states x 41 actions" in out and "deg/speed" in out
 
 
-def test_bad_files_give_a_one_line_error_and_exit_1(tmp_path, capsys):
-    assert qtable_cli.main(["show", str(tmp_path / "missing.npz")]) == 1
+def test_bad_files_give_a_one_line_error_and_exit_2(tmp_path, capsys):
+    assert qtable_cli.main(["show", str(tmp_path / "missing.npz")]) == 2
     assert "missing.npz: no Q-table file" in capsys.readouterr().err
     bad = tmp_path / "bad.npz"
-    bad.write_bytes(b"\x00" * 100)
-    assert qtable_cli.main(["show", str(bad)]) == 1
+    bad.write_bytes(bytes(range(256)) * 3)  # numpy would call this pickled data
+    assert qtable_cli.main(["show", str(bad)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("humaq qtable: error:") and "damaged" in err and "Traceback" not in err
+    assert err.startswith("humaq qtable: error:") and "Traceback" not in err
+    assert "not a Q-table file: expected a NumPy .npz archive" in err and "768 bytes" in err
+    assert "pickle" not in err and "delete" not in err
+
+
+def test_a_damaged_archive_is_reported_without_advice_to_delete_it(tmp_path, capsys):
+    _, final, _ = write_tables(tmp_path)
+    data = bytearray(final.read_bytes())
+    at = data.index(b"42.5" if b"42.5" in data else b"\x00\x00\x00\x00\x00@E@")
+    data[at] ^= 0xFF  # a flipped bit inside the zip: numpy reads it, the checksum does not match
+    final.write_bytes(bytes(data))
+    code = qtable_cli.main(["show", str(final)])
+    err = capsys.readouterr().err
+    assert code == 2 and "final.npz" in err
+    assert "delete" not in err and "Give a file the companion wrote" in err
+
+
+def test_show_json_gives_the_summary_and_rows(tmp_path, capsys):
+    initial, final, x = write_tables(tmp_path)
+    args = ["show", str(final), "--agent", "goal", "--top", "1", "--against", str(initial)]
+    assert qtable_cli.main([*args, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert data["arbiter"] == "priority" and data["updates_total"] == 4
+    goal = data["agents"]["goal"]
+    assert list(data["agents"]) == ["goal"] and goal["states"] == 1024
+    row = goal["rows"][0]
+    assert row["state"] == x and row["percepts"] == "b=2 3 1 rep=0" and row["greedy"] == 2
+    assert row["q"][2] == 42.5 and row["visits"] == 4
+    assert goal["against"]["increased"] == 1 and goal["against"]["decreased"] == 1
 
 
 def test_show_runs_as_a_subprocess_through_the_humaq_entry_point(tmp_path):
@@ -83,4 +112,4 @@ def test_show_runs_as_a_subprocess_through_the_humaq_entry_point(tmp_path):
         text=True,
         timeout=120,
     )
-    assert bad.returncode == 1 and "Traceback" not in bad.stderr and "nope.npz" in bad.stderr
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and "nope.npz" in bad.stderr
