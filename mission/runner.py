@@ -24,6 +24,12 @@ from mission.gc_pause import gc_paused
 from sitl.missions import Mission, load_mission
 from sitl.virtual import VirtualSitl
 
+# The simulator's settings under every in-process run, beneath the campaign's [runner.sim]:
+# only the streams the companion reads (sitl.streams "companion"). Nobody else is on this link
+# and every message costs encode + decode time on the virtual clock; this is also exactly the
+# set of the runs recorded before the simulator streamed ArduPilot's whole default set, so the
+# same seeds give the same runs.
+RUNNER_SIM_CONFIG: dict[str, Any] = {"streams": {"default_set": "companion"}}
 TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
 EMBEDDED_SUFFIX = "(embedded)"  # how sitl.missions marks an embedded mission's source
 
@@ -112,6 +118,17 @@ def companion_config_for(
     return with_overrides(config, extra) if extra else config
 
 
+def _overlay(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`over` laid on `base` table by table (neither is changed)."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _overlay(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 def run_once(
     *,
     mission: str | Mission,
@@ -139,7 +156,8 @@ def run_once(
     time_limit = min(
         m.limits.max_time_s, float(settings.get("max_sim_time_s", m.limits.max_time_s))
     )
-    sim = VirtualSitl(m, seed=int(sim_seed), config=settings.get("sim") or None)
+    sim_config = _overlay(RUNNER_SIM_CONFIG, settings.get("sim") or {})
+    sim = VirtualSitl(m, seed=int(sim_seed), config=sim_config)
     core = sim.sim  # read directly by the callbacks below, polled after every message
     link = VirtualLink(sim.connect())
     wall0 = time.perf_counter()

@@ -171,7 +171,8 @@ class Autopilot:
 
     # --- arming ------------------------------------------------------------------------------
 
-    def _prearm_failure(self) -> str | None:
+    def prearm_failure(self) -> str | None:
+        """Why arming would fail now ("PreArm: ..." text), None if it would not."""
         sim = self.sim
         if sim.params.get("ARMING_CHECK") == 0:
             return None
@@ -188,7 +189,7 @@ class Autopilot:
         """AP_Arming_Rover::arm: already armed is success; a failed check says why (PreArm)."""
         if self.armed:
             return True
-        failure = None if force else self._prearm_failure()
+        failure = None if force else self.prearm_failure()
         if failure is not None:
             self.sim.statustext(mav.MAV_SEVERITY_CRITICAL, f"PreArm: {failure}")
             return False
@@ -335,8 +336,9 @@ class Autopilot:
     # --- failsafes ---------------------------------------------------------------------------
 
     def heartbeat_from(self, sysid: int) -> None:
-        """Only heartbeats from SYSID_MYGCS hold off the GCS failsafe (never the companion's)."""
-        if sysid == int(self.sim.params.get("SYSID_MYGCS")):
+        """Only heartbeats from MAV_GCS_SYSID (4.7's SYSID_MYGCS) hold off the GCS failsafe
+        (never the companion's)."""
+        if sysid == int(self.sim.params.get("MAV_GCS_SYSID")):
             self._last_gcs_heartbeat = self.sim.time_s
             if self._gcs_lost_since is not None:
                 self._gcs_lost_since = None

@@ -153,6 +153,13 @@ class FaultsSection:
 
 
 @dataclass(frozen=True)
+class StreamsSection:
+    """[streams]: what a link sends before any request (sitl.streams)"""
+
+    default_set: str
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """The whole simulator configuration; [params] are autopilot parameters."""
 
@@ -167,6 +174,7 @@ class SimConfig:
     arming: ArmingSection
     signing: SigningSection
     faults: FaultsSection
+    streams: StreamsSection
     params: dict[str, float | int]
 
     def replace(self, **sections: Any) -> SimConfig:
@@ -228,6 +236,11 @@ def _validate(cfg: SimConfig) -> None:
         )
     if cfg.sim.catchup_io_every_s <= 0:
         raise ConfigError(f"sim.catchup_io_every_s: expected > 0, got {cfg.sim.catchup_io_every_s}")
+    if cfg.streams.default_set not in ("ardupilot", "companion"):
+        raise ConfigError(
+            "streams.default_set: expected 'ardupilot' or 'companion', got "
+            f"{cfg.streams.default_set!r}"
+        )
     if cfg.rover.frame not in ("skid", "ackermann"):
         raise ConfigError(f"rover.frame: expected 'skid' or 'ackermann', got {cfg.rover.frame!r}")
     for name in _PROBABILITIES:

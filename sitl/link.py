@@ -20,27 +20,7 @@ from typing import Any, Final, NamedTuple, TypeAlias
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.faults import FaultInjector
-
-# ArduPilot's stream groups (REQUEST_DATA_STREAM ids) and the messages of each we serve.
-STREAM_GROUPS: Final[dict[int, tuple[int, ...]]] = {
-    mav.MAV_DATA_STREAM_EXTENDED_STATUS: (mav.MAVLINK_MSG_ID_SYS_STATUS,),
-    mav.MAV_DATA_STREAM_POSITION: (
-        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    ),
-    mav.MAV_DATA_STREAM_RC_CHANNELS: (mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
-    mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
-    mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
-    mav.MAV_DATA_STREAM_EXTRA3: (
-        mav.MAVLINK_MSG_ID_DISTANCE_SENSOR,
-        mav.MAVLINK_MSG_ID_SYSTEM_TIME,
-        mav.MAVLINK_MSG_ID_BATTERY_STATUS,
-        mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
-        mav.MAVLINK_MSG_ID_RANGEFINDER,
-    ),
-}
-DEFAULT_STREAM_HZ: Final = 1.0  # ArduPilot Rover's SRn_* defaults
-
+from sitl.streams import GROUP_BY_STREAM_ID, GROUPS, Stream
 
 _FAST_CRC: Final = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
 # len, incompat (0: unsigned), compat (0), seq, sysid, compid, msgid: after the marker
@@ -426,7 +406,9 @@ class Link:
         now: float,
         faults: FaultInjector,
         tx_limit: int,
+        streams: Sequence[Stream] = (),
     ) -> None:
+        """`streams`: what the link sends before any request (sitl.streams.default_streams)."""
         self.index = index
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
@@ -444,10 +426,8 @@ class Link:
         # message id -> [interval_s, next_due]; interval 0 = not streamed
         self.streams: dict[int, list[float]] = {}
         self.next_stream_due = now
-        self.streams[mav.MAVLINK_MSG_ID_HEARTBEAT] = [1.0, now]  # 1 Hz from the first tick
-        for msgs in STREAM_GROUPS.values():
-            for i, msgid in enumerate(msgs):
-                self.streams[msgid] = [1.0 / DEFAULT_STREAM_HZ, now + 0.01 * (i + 1)]
+        for stream in streams:
+            self.streams[stream.msgid] = [stream.interval_s, now + stream.phase_s]
         self.param_queue: collections.deque[int] = collections.deque()
         self.requested: collections.deque[int] = collections.deque()  # REQUEST_MESSAGE ids
 
@@ -462,10 +442,11 @@ class Link:
 
     def set_group_rate(self, group: int, rate_hz: float, now: float) -> None:
         """REQUEST_DATA_STREAM: one rate for a whole ArduPilot stream group (or all)."""
+        chosen = GROUP_BY_STREAM_ID.get(group)
         groups: Iterable[tuple[int, ...]] = (
-            STREAM_GROUPS.values()
+            [g.messages for g in GROUPS]
             if group == mav.MAV_DATA_STREAM_ALL
-            else [STREAM_GROUPS.get(group, ())]
+            else [chosen.messages if chosen is not None else ()]
         )
         for msgs in groups:
             for msgid in msgs:

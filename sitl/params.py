@@ -1,8 +1,9 @@
 """The autopilot's parameter table, served with PARAM_REQUEST_READ / _LIST / PARAM_SET.
 
 Only parameters the simulated behaviour depends on exist (ArduPilot answers an unknown name
-with silence, and so does this). Names and units are Rover 4.6+/4.7's: RNGFND1_MIN/MAX in
-metres (4.5 had RNGFND1_MIN_CM/MAX_CM in centimetres).
+with silence, and so does this). Names and units are Rover 4.7's: RNGFND1_MIN/MAX in metres
+(4.5 had RNGFND1_MIN_CM/MAX_CM in centimetres); MAV_SYSID and MAV_GCS_SYSID (SYSID_THISMAV and
+SYSID_MYGCS before 4.7); MAV1_* stream rates (SR0_* before 4.7).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class ParamStore:
             table["SERVO1_FUNCTION"] = 26  # GroundSteering
             table["SERVO3_FUNCTION"] = 70  # Throttle
         table.update(cfg.params)
-        table["SYSID_THISMAV"] = cfg.identity.sysid
+        table["MAV_SYSID"] = cfg.identity.sysid
         self._values: dict[str, float] = {}
         self._types: dict[str, int] = {}
         for name, value in table.items():

@@ -1,7 +1,8 @@
 """Incoming MAVLink: what ArduPilot Rover does with each message a client sends.
 
 Routing (only packets for sysid 1 / compid 1, or broadcast, are obeyed), COMMAND_ACK for every
-command, parameters, stream requests, TIMESYNC and signing setup. The vehicle's own behaviour
+command, parameters, stream requests, TIMESYNC, signing setup and MAVLink FTP (refused at
+once: sitl.ftp). The vehicle's own behaviour
 (modes, arming, setpoints) is sitl.autopilot's; this module only decodes and dispatches.
 """
 
@@ -11,6 +12,7 @@ from typing import TYPE_CHECKING, Final
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl import ftp
 from sitl.autopilot import UNSIGNED_ACCEPT_LIST
 from sitl.link import Packer
 
@@ -24,6 +26,7 @@ SIGNING_EPOCH_UNIX_S: Final = 1420070400  # MAVLink signing timestamps count fro
 COMMAND_ACK: Final = Packer(mav.MAVLink_command_ack_message)
 PARAM_VALUE: Final = Packer(mav.MAVLink_param_value_message)
 TIMESYNC: Final = Packer(mav.MAVLink_timesync_message)
+FILE_TRANSFER_PROTOCOL: Final = Packer(mav.MAVLink_file_transfer_protocol_message)
 
 
 class Protocol:
@@ -93,6 +96,18 @@ class Protocol:
                 link.send(TIMESYNC(now_ns, m.ts1), self.sim.time_s)
         elif mid == mav.MAVLINK_MSG_ID_SETUP_SIGNING:
             self._setup_signing(m)
+        elif mid == mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            self._ftp(link, m)
+
+    def _ftp(self, link: Link, m: mav.MAVLink_file_transfer_protocol_message) -> None:
+        """MAVLink FTP for us: answered at once (sitl.ftp), so a ground station's parameter
+        download by FTP fails fast and falls back to PARAM_REQUEST_LIST."""
+        if not self._for_us(m.target_system, m.target_component):
+            return
+        answer = ftp.reply(bytes(m.payload))
+        if answer is not None:
+            src = (m.get_srcSystem(), m.get_srcComponent())
+            link.send(FILE_TRANSFER_PROTOCOL(0, *src, list(answer)), self.sim.time_s)
 
     def _setup_signing(self, m: mav.MAVLink_setup_signing_message) -> None:
         """SETUP_SIGNING: refused while armed; an all-zero key and timestamp turns it off."""

@@ -24,6 +24,7 @@ from sitl.missions import Mission
 from sitl.params import ParamStore
 from sitl.protocol import Protocol
 from sitl.sensors import LightSensor, Rangefinder
+from sitl.streams import default_streams
 from sitl.telemetry import NAMED_VALUE_FLOAT, Geo, Telemetry
 from sitl.vehicle import Battery, Head, RoverBody
 
@@ -119,14 +120,15 @@ class Simulator:
     # --- links -------------------------------------------------------------------------------
 
     def open_link(self) -> Link:
-        """A new client link with ArduPilot's default streams."""
+        """A new client link with ArduPilot's default streams (sitl.streams)."""
         index = self._link_count
         self._link_count += 1
         faults = FaultInjector(self._faults, make_link_rng(self.seed, index))
         ident = self.cfg.identity
         link = Link(
-            index, ident.sysid, ident.compid, self.time_s, faults, self.cfg.sim.tx_buffer_bytes
-        )
+            index, ident.sysid, ident.compid, self.time_s, faults, self.cfg.sim.tx_buffer_bytes,
+            default_streams(self.params, self.cfg.streams.default_set),
+        )  # fmt: skip
         if self.protocol.signing_key is not None:
             self.protocol.sign(link, self.protocol.signing_key)
         self.links.append(link)

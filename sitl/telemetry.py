@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Final
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl.gcs_telemetry import GcsTelemetry
 from sitl.link import Outgoing, Packer
 
 if TYPE_CHECKING:
@@ -37,16 +38,48 @@ EKF_FLAGS_READY: Final = (
 )
 EKF_FLAGS_WARMUP: Final = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
 
-_SENSORS: Final = (
-    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mav.MAV_SYS_STATUS_SENSOR_GPS
-    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | mav.MAV_SYS_STATUS_SENSOR_LASER_POSITION  # ArduPilot's bit for "rangefinder"
-    | mav.MAV_SYS_STATUS_AHRS
-    | mav.MAV_SYS_STATUS_SENSOR_BATTERY
+# SYS_STATUS sensor bits as Rover 4.7 SITL reports them with default parameters
+# (GCS_MAVLINK::update_sensor_status_flags and GCS_Rover::update_vehicle_sensor_status_flags).
+# Present: IMU, compass, baro, GPS, motors, RC, geofence, AHRS, logging, battery, pre-arm and
+# the four mode controllers; the geofence is present and healthy but enabled only with
+# FENCE_ENABLE (MAVProxy announces "fence breach" when a present fence is not healthy).
+_S = mav
+_SENSORS_BASE: Final = (
+    _S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | _S.MAV_SYS_STATUS_SENSOR_3D_MAG | _S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | _S.MAV_SYS_STATUS_SENSOR_GPS | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | _S.MAV_SYS_STATUS_SENSOR_RC_RECEIVER | _S.MAV_SYS_STATUS_AHRS
+    | _S.MAV_SYS_STATUS_SENSOR_BATTERY | _S.MAV_SYS_STATUS_PREARM_CHECK
+)  # fmt: skip
+_STABILIZED: Final = (
+    _S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
 )
+_POSITION_CONTROL: Final = (
+    _S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+)
+SENSORS_PRESENT: Final = (
+    _SENSORS_BASE
+    | _STABILIZED
+    | _POSITION_CONTROL
+    | _S.MAV_SYS_STATUS_GEOFENCE
+    | _S.MAV_SYS_STATUS_LOGGING
+)  # fmt: skip  (0x1331dc2f)
+SENSORS_ENABLED: Final = _SENSORS_BASE  # (0x1221802f)
+# 4.7 SITL reports LASER_POSITION healthy with or without a rangefinder
+SENSORS_HEALTH: Final = (
+    _SENSORS_BASE
+    | _S.MAV_SYS_STATUS_GEOFENCE
+    | _S.MAV_SYS_STATUS_LOGGING
+    | _S.MAV_SYS_STATUS_SENSOR_LASER_POSITION
+)  # fmt: skip  (0x1331812f)
+RANGEFINDER_BIT: Final = _S.MAV_SYS_STATUS_SENSOR_LASER_POSITION  # present + enabled with one
+# healthy only once the position estimate is up (GPS fix, EKF) and the pre-arm checks pass
+NOT_UP_YET: Final = _S.MAV_SYS_STATUS_SENSOR_GPS | _S.MAV_SYS_STATUS_AHRS
+PREARM_BIT: Final = _S.MAV_SYS_STATUS_PREARM_CHECK
+# Rover modes whose attitude_stabilized() is false (ModeManual, ModeHold)
+_UNSTABILIZED_MODES: Final = frozenset({0, 4})
+# Mode::is_autopilot_mode(): LOITER, FOLLOW, DOCK, CIRCLE, AUTO, RTL, SMART_RTL, GUIDED
+_AUTOPILOT_MODES: Final = frozenset({5, 6, 8, 9, 10, 11, 12, 15})
 
 # SERVOn_FUNCTION values of the drive outputs (ArduPilot SRV_Channel::Aux_servo_function_t)
 _THROTTLE_LEFT: Final = 73
@@ -142,6 +175,7 @@ class Telemetry:
             mav.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             mav.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+            **GcsTelemetry(sim).builders(),
         }
 
     def build(self, msgid: int) -> Outgoing | None:
@@ -175,12 +209,36 @@ class Telemetry:
             3,
         )
 
+    def sensor_bits(self) -> tuple[int, int, int]:
+        """SYS_STATUS (present, enabled, health) now: see SENSORS_PRESENT and below."""
+        sim = self.sim
+        p = sim.params
+        present, enabled, health = SENSORS_PRESENT, SENSORS_ENABLED, SENSORS_HEALTH
+        if p.get("RNGFND1_TYPE") != 0:
+            present |= RANGEFINDER_BIT
+            enabled |= RANGEFINDER_BIT
+        if "FENCE_ENABLE" in p and p.get("FENCE_ENABLE") != 0:
+            enabled |= mav.MAV_SYS_STATUS_GEOFENCE
+        mode = sim.autopilot.mode
+        if mode not in _UNSTABILIZED_MODES:
+            enabled |= _STABILIZED
+            health |= _STABILIZED
+        if mode in _AUTOPILOT_MODES:
+            enabled |= _POSITION_CONTROL
+            health |= _POSITION_CONTROL
+        if not sim.ekf_ready:
+            health &= ~NOT_UP_YET
+        if not sim.ekf_ready or sim.autopilot.prearm_failure() is not None:
+            health &= ~PREARM_BIT
+        return present, enabled, health
+
     def sys_status(self) -> Outgoing:
         b = self.sim.battery
+        present, enabled, health = self.sensor_bits()
         return SYS_STATUS(
-            _SENSORS,
-            _SENSORS,
-            _SENSORS,
+            present,
+            enabled,
+            health,
             100,  # load (per mille)
             min(UINT16_MAX - 1, round(b.voltage * 1000.0)),
             round(b.current_a * 100.0),

@@ -309,7 +309,7 @@ def test_params_read_list_set(served, client):
         m = recv(c, "PARAM_VALUE")
         count = m.param_count
         names.add(m.param_id)
-    assert {"SYSID_MYGCS", "FS_ACTION", "BATT_LOW_VOLT", "SERVO9_MIN"} <= names
+    assert {"MAV_GCS_SYSID", "MAV1_EXTRA3", "FS_ACTION", "BATT_LOW_VOLT", "SERVO9_MIN"} <= names
     assert "RNGFND1_MAX_CM" not in names  # 4.5's name; 4.6+ serves metres
 
 
