@@ -175,6 +175,13 @@ class WatchdogConfig:
 
 
 @dataclass(frozen=True)
+class CheckConfig:
+    ready_timeout_s: float
+    light_change_min: float
+    rover_versions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class CompanionConfig:
     link: LinkConfig
     identity: IdentityConfig
@@ -189,6 +196,7 @@ class CompanionConfig:
     goal: GoalConfig
     run: RunConfig
     watchdog: WatchdogConfig
+    check: CheckConfig
     humaq: dict[str, Any]
     source: str = "defaults"  # where the overlay came from (for messages and run.json)
     raw: dict[str, Any] | None = None  # the merged TOML tables (written to config.toml)

@@ -104,6 +104,39 @@ class Setpoint:
     speed_m_s: float
 
 
+def head_servo_problem(n: int, function: float | None, hint: str = "") -> str | None:
+    """What is wrong with SERVOn_FUNCTION for the head servo (None: it is 0, Disabled)."""
+    name = f"SERVO{n}_FUNCTION"
+    if function is None:
+        return (
+            f"{name}: the vehicle did not answer PARAM_REQUEST_READ; check head.servo "
+            f"(= {n}) is an output this board has{hint}"
+        )
+    if int(function) in SERVO_FUNCTIONS_PASSTHROUGH:
+        return (
+            f"{name} is {int(function)} (RC pass-through): ArduPilot accepts DO_SET_SERVO on "
+            f"output {n} but overwrites it with RC input every loop, so the head would not "
+            f"hold its sectors. Set {name}=0 (Disabled) for the head servo"
+        )
+    if int(function) != 0:
+        return (
+            f"{name} is {int(function)}: output {n} is assigned to another function, so "
+            f"DO_SET_SERVO fails ('Channel {n} is already in use'). Set {name}=0, or "
+            "set head.servo to the output the head servo is wired to"
+        )
+    return None
+
+
+def rangefinder_type_problem(inst: int, rtype: float) -> str | None:
+    """What is wrong with RNGFNDn_TYPE (None: a rangefinder is configured)."""
+    if int(rtype) == 0:
+        return (
+            f"RNGFND{inst}_TYPE is 0 (no rangefinder): configure the head's ultrasonic "
+            f"sensor (e.g. RNGFND{inst}_TYPE=2 MaxbotixI2C) and reboot"
+        )
+    return None
+
+
 def wrap_deg(angle: float) -> float:
     """Wrap to [0, 360)."""
     return angle % 360.0
@@ -607,33 +640,18 @@ class Vehicle:
         n = self.config.head.servo
         fn_name = f"SERVO{n}_FUNCTION"
         fn = self.read_param(fn_name)
-        if fn is None:
-            raise PreflightError(
-                f"{fn_name}: the vehicle did not answer PARAM_REQUEST_READ; check head.servo "
-                f"(= {n}) is an output this board has{self.signing_hint()}"
-            )
+        problem = head_servo_problem(n, fn, self.signing_hint())
+        if problem is not None:
+            raise PreflightError(problem)
+        assert fn is not None  # (no problem: it was read)
         found[fn_name] = fn
-        if int(fn) in SERVO_FUNCTIONS_PASSTHROUGH:
-            raise PreflightError(
-                f"{fn_name} is {int(fn)} (RC pass-through): ArduPilot accepts DO_SET_SERVO on "
-                f"output {n} but overwrites it with RC input every loop, so the head would not "
-                f"hold its sectors. Set {fn_name}=0 (Disabled) for the head servo"
-            )
-        if int(fn) != 0:
-            raise PreflightError(
-                f"{fn_name} is {int(fn)}: output {n} is assigned to another function, so "
-                f"DO_SET_SERVO fails ('Channel {n} is already in use'). Set {fn_name}=0, or "
-                "set head.servo to the output the head servo is wired to"
-            )
         inst = self.config.sensors.range.sensor_id + 1
         rtype = self.read_param(f"RNGFND{inst}_TYPE")
         if rtype is not None:
             found[f"RNGFND{inst}_TYPE"] = rtype
-            if int(rtype) == 0:
-                raise PreflightError(
-                    f"RNGFND{inst}_TYPE is 0 (no rangefinder): configure the head's ultrasonic "
-                    f"sensor (e.g. RNGFND{inst}_TYPE=2 MaxbotixI2C) and reboot"
-                )
+            problem = rangefinder_type_problem(inst, rtype)
+            if problem is not None:
+                raise PreflightError(problem)
         # Rover 4.6+ names the limit RNGFNDn_MAX in metres; 4.5 has RNGFNDn_MAX_CM.
         rmax = self.read_param(f"RNGFND{inst}_MAX")
         if rmax is not None:

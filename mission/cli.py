@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "mission": ("mission.missions_cli", "main", "list / show embedded missions"),
     "campaign": ("mission.campaign_cli", "main", "gradual-learning campaigns and reports"),
     "replay": ("mission.replay_cli", "main", "mission log replay and verification"),
+    "check": ("companion.check_cli", "main", "preflight of a vehicle before a mission"),
 }
 
 

@@ -154,6 +154,7 @@ class Telemetry:
         self._motor_map_rev = -1
         self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
         self._range = (0, 0, 0)
+        self._range_on = True  # False with RNGFND1_TYPE 0: no rangefinder, no range messages
         rf = sim.cfg.rangefinder
         self._no_echo_cm, self._range_type, self._range_id = (
             rf.no_echo_cm,
@@ -329,10 +330,12 @@ class Telemetry:
                 round(p.get("RNGFND1_MAX") * 100.0),
                 int(p.get("RNGFND1_ORIENT")),
             )
+            self._range_on = p.get("RNGFND1_TYPE") != 0
         return self._range
 
-    def distance_sensor(self) -> Outgoing:
-        """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range.
+    def distance_sensor(self) -> Outgoing | None:
+        """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range;
+        none without a rangefinder (RNGFND1_TYPE 0).
 
         Sent without its MAVLink2 extensions (fov, quaternion, signal quality: all zero,
         as the Packer fills them in), which packs only the base fields: the same bytes."""
@@ -340,6 +343,8 @@ class Telemetry:
         p = sim.params
         if self._range_rev != p.revision:
             self._range_limits_cm()
+        if not self._range_on:
+            return None  # ArduPilot has no rangefinder to report, even when asked
         lo, hi, orient = self._range
         cm = sim.range_cm
         current = self._no_echo_cm if cm is None or cm > hi else (cm if cm > lo else lo)
@@ -347,9 +352,11 @@ class Telemetry:
         ms = self._now_ms if self._ms_tick == sim.ticks else round(sim.time_s * 1000.0) & 0xFFFFFFFF
         return DISTANCE_SENSOR(ms, lo, hi, current, self._range_type, self._range_id, orient, 0)
 
-    def rangefinder(self) -> Outgoing:
+    def rangefinder(self) -> Outgoing | None:
         sim = self.sim
         lo, hi, _ = self._range_limits_cm()
+        if not self._range_on:
+            return None
         cm = sim.range_cm
         current = sim.cfg.rangefinder.no_echo_cm if cm is None or cm > hi else max(lo, cm)
         return RANGEFINDER(current / 100.0, 0.0)

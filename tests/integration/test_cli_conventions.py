@@ -27,6 +27,7 @@ def test_version_and_exit_codes_in_the_top_level_help():
     assert usage.returncode == 0
     for code in ("0 ", "1 ", "2 ", "3 ", "130"):
         assert f"\n  {code}" in usage.stdout
+    assert "check" in usage.stdout
 
 
 @pytest.mark.parametrize(
@@ -37,6 +38,7 @@ def test_version_and_exit_codes_in_the_top_level_help():
         (("demo", "--help"), "(default: indoor)"),
         (("sitl", "--help"), "(default: tcp:127.0.0.1:5760)"),
         (("qtable", "show", "--help"), "(default: 20)"),
+        (("check", "--help"), "exit codes"),
     ],
 )
 def test_help_shows_defaults_and_the_convention(args, shown):
