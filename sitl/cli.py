@@ -7,6 +7,7 @@ serves until SIGINT or SIGTERM, and exits 0.
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
@@ -75,6 +76,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key-file", type=Path, help="32-byte key: raw, or 64 hex digits")
     s.add_argument("--signing-key", metavar="HEX", help="32-byte key as 64 hex digits")
     ap.add_argument("--list-missions", action="store_true", help="print mission names and exit")
+    ap.add_argument(
+        "--json",
+        action="store_true",
+        help="after the listening line, one JSON line: url, mission, speedup, seed (and the "
+        "mission names with --list-missions)",
+    )
     return ap
 
 
@@ -149,7 +156,10 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.list_missions:
-        print("\n".join(list_missions()))
+        names = list_missions()
+        print("\n".join(names))
+        if args.json:
+            print(json.dumps({"missions": names}), flush=True)
         return 0
     try:
         host, port = _parse_listen(args.listen)
@@ -182,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
         f"speedup={args.speedup:g} seed={args.seed}",
         flush=True,
     )
+    if args.json:  # the listening line stays first (docs/interfaces.md §2)
+        url = f"tcp:{bound_host}:{bound_port}"
+        info = {"url": url, "mission": mission.name, "speedup": args.speedup, "seed": args.seed}
+        print(json.dumps(info), flush=True)
     try:
         server.serve_forever()
     finally:

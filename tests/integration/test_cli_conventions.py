@@ -3,6 +3,7 @@ run's own files checked before the vehicle is touched. Real subprocesses through
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -112,3 +113,11 @@ def test_a_damaged_carried_table_is_bad_input_with_the_way_back(tcp_peer, tmp_pa
     assert proc.returncode == 2, proc.stderr
     assert "q.npz: not a Q-table file" in proc.stderr and "pickle" not in proc.stderr
     assert "move" in proc.stderr and "fresh seeded table" in proc.stderr
+
+
+def test_sitl_json_follows_the_listening_line(sitl_server):
+    server = sitl_server(extra_args=["--json"])
+    info = json.loads(server.proc.stdout.readline())
+    assert info == {"url": server.url, "mission": "indoor", "speedup": 10.0, "seed": 1}
+    names = json.loads(humaq("sitl", "--list-missions", "--json").stdout.strip().splitlines()[-1])
+    assert "indoor" in names["missions"]
