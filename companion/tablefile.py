@@ -23,8 +23,9 @@ def check_table_archive(path: Path, *, carried: bool) -> None:
         return  # missing files and intact archives are the loader's to judge
     size = path.stat().st_size
     what = (
-        f"{path}: not a Q-table file: expected a NumPy .npz archive (a zip file) as the "
-        f"companion writes, found {size} bytes that are not one (truncated, or another file)"
+        f"{path}: damaged or not a Q-table file: expected a NumPy .npz archive (a zip file) "
+        f"as the companion writes, found {size} bytes that are not one (truncated, or another "
+        "file)"
     )
     raise QTableDamagedError(f"{what}. {advice(path, carried=carried)}")
 

@@ -111,7 +111,7 @@ def test_a_damaged_carried_table_is_bad_input_with_the_way_back(tcp_peer, tmp_pa
     proc = humaq("companion", "--connect", peer.url, "--qtables", str(table),
                  "--run-dir", str(tmp_path / "run"))  # fmt: skip
     assert proc.returncode == 2, proc.stderr
-    assert "q.npz: not a Q-table file" in proc.stderr and "pickle" not in proc.stderr
+    assert "q.npz: damaged or not a Q-table file" in proc.stderr and "pickle" not in proc.stderr
     assert "move" in proc.stderr and "fresh seeded table" in proc.stderr
 
 

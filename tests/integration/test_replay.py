@@ -442,5 +442,5 @@ def test_a_damaged_what_if_table_is_an_error_that_never_says_delete(virtual_run,
     damaged.write_bytes((virtual_run / "qtables_final.npz").read_bytes()[:300])  # truncated
     proc = _cli(str(virtual_run), "--qtables", str(damaged))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert "other.npz: not a Q-table file" in proc.stderr and "300 bytes" in proc.stderr
+    assert "other.npz: damaged or not a Q-table file" in proc.stderr and "300 bytes" in proc.stderr
     assert "delete" not in proc.stderr and "pickle" not in proc.stderr
