@@ -275,7 +275,8 @@ class Vehicle:
 
     def _heartbeat_plausible(self, msg: Any) -> bool:
         """Whether an autopilot HEARTBEAT is one this vehicle could send: its type and
-        autopilot are the configured ones and its custom_mode is a Rover mode. Anything else
+        autopilot are the configured ones, its custom_mode is a Rover mode and base_mode says
+        so (ArduPilot always sets CUSTOM_MODE_ENABLED). Anything else
         (a CRC-valid garbage frame, another vehicle with our ids) is refused and counted, never
         taken as a mode change; a genuine change (HOLD by a pilot) passes and ends control."""
         ident = self.config.identity
@@ -283,6 +284,7 @@ class Vehicle:
             msg.type == ident.vehicle_type
             and msg.autopilot == ident.autopilot_type
             and msg.custom_mode in ROVER_MODES
+            and msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         ):
             return True
         self.heartbeats_refused += 1

@@ -81,8 +81,8 @@ def implausible_heartbeat_frames() -> list[tuple[str, bytes]]:
     autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     armed = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
-    def beat(vehicle_type: int, kind: int, mode: int) -> bytes:
-        return bytes(mavlink.MAVLink_heartbeat_message(vehicle_type, kind, armed, mode, 4, 3)
+    def beat(vehicle_type: int, kind: int, mode: int, base: int = armed) -> bytes:
+        return bytes(mavlink.MAVLink_heartbeat_message(vehicle_type, kind, base, mode, 4, 3)
                      .pack(autopilot))  # fmt: skip
 
     return [
@@ -90,6 +90,7 @@ def implausible_heartbeat_frames() -> list[tuple[str, bytes]]:
         ("mode 13 (no Rover mode)", beat(10, 3, 13)),
         ("a quadrotor's heartbeat in HOLD", beat(2, 3, HOLD)),
         ("a PX4 autopilot's heartbeat in HOLD", beat(10, 12, HOLD)),
+        ("HOLD without CUSTOM_MODE_ENABLED", beat(10, 3, HOLD, mavlink.MAV_MODE_FLAG_SAFETY_ARMED)),
     ]
 
 
