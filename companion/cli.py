@@ -146,9 +146,6 @@ def run_once(
     except (LinkError, RunPathError) as exc:
         print(f"humaq companion: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (QTableError, PolicyStateError) as exc:
-        print(f"humaq companion: Q-table file: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     try:
         link = opener()
     except LinkError as exc:
