@@ -7,6 +7,7 @@ serves until SIGINT or SIGTERM, and exits 0.
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
@@ -21,10 +22,23 @@ DEFAULT_MISSION = "indoor"
 DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Each option's default in its help, except where there is none to show (None, flags).
+    (companion.cli_common has the same for the other commands; sitl never imports it.)"""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="humaq sitl",
         description="Serve a simulated ArduPilot Rover (4.6/4.7 behaviour) over MAVLink/TCP.",
+        epilog="exit codes (the humaq convention): 0 stopped by SIGINT/SIGTERM, 2 bad input "
+        "(arguments, mission, configuration)",
+        formatter_class=_HelpFormatter,
     )
     ap.add_argument("--mission", default=DEFAULT_MISSION, help="embedded mission name or file")
     ap.add_argument("--listen", default=DEFAULT_LISTEN, help="tcp:HOST:PORT (PORT 0 = any free)")
@@ -62,6 +76,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key-file", type=Path, help="32-byte key: raw, or 64 hex digits")
     s.add_argument("--signing-key", metavar="HEX", help="32-byte key as 64 hex digits")
     ap.add_argument("--list-missions", action="store_true", help="print mission names and exit")
+    ap.add_argument(
+        "--json",
+        action="store_true",
+        help="after the listening line, one JSON line: url, mission, speedup, seed (and the "
+        "mission names with --list-missions)",
+    )
     return ap
 
 
@@ -136,7 +156,10 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.list_missions:
-        print("\n".join(list_missions()))
+        names = list_missions()
+        print("\n".join(names))
+        if args.json:
+            print(json.dumps({"missions": names}), flush=True)
         return 0
     try:
         host, port = _parse_listen(args.listen)
@@ -169,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
         f"speedup={args.speedup:g} seed={args.seed}",
         flush=True,
     )
+    if args.json:  # the listening line stays first (docs/interfaces.md §2)
+        url = f"tcp:{bound_host}:{bound_port}"
+        info = {"url": url, "mission": mission.name, "speedup": args.speedup, "seed": args.seed}
+        print(json.dumps(info), flush=True)
     try:
         server.serve_forever()
     finally:
