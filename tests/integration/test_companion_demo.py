@@ -32,9 +32,26 @@ def test_demo_runs_and_a_second_demo_continues_learning(tmp_path):
     assert run_json["policy"]["kind"] == "humaq"
     assert (tmp_path / "qtables.npz").exists()
 
+    assert run_json["policy"]["humaq"]["preset"] == "default"
+
     second = demo(tmp_path)
     assert second.returncode == 0, second.stderr
     assert "(continuing)" in second.stdout.splitlines()[0]
+
+    # the paper's method, chosen on the command line, learns its own tables beside the default
+    paper = demo(tmp_path, "--preset", "paper")
+    assert paper.returncode == 0, paper.stderr
+    assert "qtables-paper.npz (fresh)" in paper.stdout.splitlines()[0]
+    summary = json.loads(paper.stdout.strip().splitlines()[-1])
+    run_json = json.loads(Path(summary["run_dir"], "run.json").read_text())
+    assert run_json["policy"]["humaq"]["preset"] == "paper"
+    assert run_json["policy"]["humaq"]["rewards"]["light_gain"] == "moved_direction"
+    assert (tmp_path / "qtables-paper.npz").exists()
+
+
+def test_an_unknown_preset_is_refused_by_the_command_line(tmp_path):
+    proc = demo(tmp_path, "--preset", "nope")
+    assert proc.returncode == 2 and "--preset" in proc.stderr and "paper" in proc.stderr
 
 
 def test_demo_unknown_mission_is_a_one_line_error(tmp_path):

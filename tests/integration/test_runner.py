@@ -74,3 +74,29 @@ def test_every_method_drives_a_short_mission(tmp_path: Path, method: str) -> Non
     assert moved, "the method never drove"
     for u in moved:
         assert 0 <= u["decision"]["sector"] < 8 and 0 <= u["decision"]["speed_level"] <= 4
+
+
+def test_low_battery_mission_exercises_hunger_and_case_one(tmp_path: Path) -> None:
+    """On the part-used pack the battery goes low within a few updates: Case I updates are
+    counted, the Hunger agent alone learns from them, and its (low, .) values are kept."""
+    from mission.campaign import TrialSpec, run_trial
+
+    spec = TrialSpec(
+        mission="low_battery",
+        method="humaq",
+        trial=0,
+        sets=2,
+        campaign_seed=3,
+        out_dir=str(tmp_path / "cell"),
+        method_settings=SETTINGS["methods"]["humaq"],
+        runner_settings=SETTINGS["runner"],
+    )
+    results = run_trial(spec)
+    assert all(r.low_battery_updates >= 1 for r in results)
+    assert all(len(r.hunger_low_q) == 2 for r in results)
+    for r in results:
+        low = [u for u in _updates(r) if u["battery_low"]]
+        assert low and all(set(u["rewards"]) == {"hunger"} for u in low)  # Case I
+    # with this seed, after set A's experience set B shuts down at its first low-battery decision
+    assert results[1].end_reason == "hunger_shutdown" and results[1].low_battery_updates == 1
+    assert results[1].hunger_low_q[1] > results[1].hunger_low_q[0]

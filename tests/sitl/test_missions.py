@@ -154,3 +154,17 @@ def test_config_overrides_and_errors(tmp_path):
     bad.write_text("[battery]\nocv_curve = [[0.5, 3.0], [0.1, 4.0]]\n")
     with pytest.raises(ConfigError, match="increasing x"):
         load_config(bad)
+
+
+def test_a_mission_may_start_on_a_part_used_pack(tmp_path):
+    m = load_mission("low_battery")
+    assert m.battery_initial_charge == pytest.approx(0.28)
+    assert VirtualSitl(m).sim.battery.charge == pytest.approx(0.28)
+    assert load_mission("indoor").battery_initial_charge is None
+    assert VirtualSitl("indoor").sim.battery.charge == pytest.approx(1.0)
+    bad = write(tmp_path, GOOD + "[battery]\ninitial_charge = 1.5\n")
+    with pytest.raises(MissionError, match=r"battery.initial_charge.*\[0.0, 1.0\].*1.5"):
+        load_mission(bad)
+    unknown = write(tmp_path, GOOD + "[battery]\ncapacity = 3\n")
+    with pytest.raises(MissionError, match=r"battery"):
+        load_mission(unknown)

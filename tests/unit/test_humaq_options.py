@@ -246,3 +246,17 @@ def test_joint_arbiters_never_drive_into_zone_zero_nor_above_the_zone_cap(arbite
             zone = perceive(o, 0, config).sector_zones[d.sector]
             assert zone > 0 and d.speed_level <= caps[zone]
         p.learn(o, reached_goal=False)
+
+
+def test_replay_rebuilds_a_run_recorded_before_presets_on_the_paper_preset():
+    from mission.replay_policy import _with_preset
+
+    recorded = load_humaq_config({"preset": "paper"}).to_dict()
+    old = {k: v for k, v in recorded.items() if k != "preset"}  # what such a run.json holds
+    for table in ("prior",):  # keys added since are missing from it too
+        old["learning"] = {k: v for k, v in old["learning"].items() if k != table}
+    rebuilt = load_humaq_config(_with_preset(old))
+    assert rebuilt.preset == "paper"
+    assert rebuilt.to_dict() == recorded
+    new = load_humaq_config().to_dict()
+    assert load_humaq_config(_with_preset(new)).to_dict() == new  # a new record as it is

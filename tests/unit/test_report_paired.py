@@ -148,3 +148,35 @@ def test_figure_error_bars_stay_in_range_and_titles_fit() -> None:
     assert "\n" in fig13.get_suptitle()
     assert [t.get_text() for t in fig13.axes[0].get_xticklabels()] == ["A", "B"]
     assert wrap_title("x " * 40, 2.0, TITLE_CHARS_PER_INCH).count("\n") >= 2
+
+
+def test_hunger_section_shows_what_the_battery_met_and_hunger_learned(tmp_path) -> None:
+    from dataclasses import replace
+
+    runs = []
+    for t in range(3):
+        for s in range(2):
+            r = _run("humaq", t, s, 4, reached=False, mission="low_battery")
+            runs.append(
+                replace(
+                    r,
+                    end_reason="hunger_shutdown",
+                    low_battery_updates=3 - 2 * s,  # set A drove on a while, set B did not
+                    hunger_low_q=[-5.0 - s, 4.0 + s],
+                )
+            )
+    runs += [_run("humaq", t, s, 20) for t in range(3) for s in range(2)]  # indoor: no low
+    text = build_report(tmp_path, runs, default_settings(), plots=False).read_text()
+    section = text.split("## Hunger")[1].split("\n## ")[0]
+    assert "low_battery" in section and "indoor" not in section
+    rows = [
+        line for line in section.splitlines() if line.startswith("| A") or line.startswith("| B")
+    ]
+    assert rows[0].split("|")[2:8] == [" 3/3 ", " 3.0 ", " 3 ", " 0 ", " -5.0 ", " +4.0 "]
+    assert rows[1].split("|")[2:8] == [" 3/3 ", " 1.0 ", " 3 ", " 0 ", " -6.0 ", " +5.0 "]
+
+
+def test_without_a_low_battery_the_report_says_hunger_never_acted(tmp_path) -> None:
+    runs = [_run("humaq", t, s, 20) for t in range(3) for s in range(2)]
+    text = build_report(tmp_path, runs, default_settings(), plots=False).read_text()
+    assert "never acted" in text.split("## Hunger")[1]
