@@ -144,6 +144,7 @@ class RanksConfig:
     """How the goal-seeking state ranks the sweep's sectors (b1, b2, b3)."""
 
     dark_margin_counts: float = field(metadata=_rng(0.0))
+    dark_margin_sigmas: float = field(metadata=_rng(0.0))
     b1_clearance_edges_cm: tuple[float, ...] = field(metadata=_rng(0.0, increasing=True))
 
     @property

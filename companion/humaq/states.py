@@ -29,6 +29,24 @@ N_OBSTACLE_STATES = N_ZONES**N_RANKED * 2  # 250
 N_HUNGER_STATES = 2
 
 
+MAD_TO_SIGMA = 1.4826  # a normal distribution's sigma per median absolute deviation
+
+
+def dark_margin_of(
+    light: tuple[float, ...] | list[float], counts: float = 0.0, sigmas: float = 0.0
+) -> float:
+    """How far above the sweep's median a reading must be to count as lit: `counts`, or
+    `sigmas` times the sweep's own noise (its median absolute deviation, as a sigma) if that
+    is more. The noise differs sixfold between the terrains (1 count at night, 10 on
+    laterite): a fixed margin either hides a faint lamp at night or lets noise light a
+    sector by day."""
+    if sigmas <= 0.0:
+        return counts
+    values = np.asarray(light, dtype=float)
+    spread = MAD_TO_SIGMA * float(np.median(np.abs(values - np.median(values))))
+    return max(counts, sigmas * spread)
+
+
 def brightest_sectors(
     light: tuple[float, ...] | list[float], dark_margin: float = 0.0
 ) -> tuple[int, int, int]:
@@ -189,7 +207,10 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
         raise ValueError(
             f"expected {N_SECTORS} range readings (one per sector), got {len(sweep.range_cm)}"
         )
-    ranks = brightest_sectors(sweep.light, config.ranks.dark_margin_counts)
+    margin = dark_margin_of(
+        sweep.light, config.ranks.dark_margin_counts, config.ranks.dark_margin_sigmas
+    )
+    ranks = brightest_sectors(sweep.light, margin)
     edges = config.zones.edges_cm
     sector_zones = tuple(zone_of(r, edges) for r in sweep.range_cm)
     zones = (sector_zones[ranks[0]], sector_zones[ranks[1]], sector_zones[ranks[2]])
@@ -204,7 +225,7 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
         hunger=hunger_state(obs.battery_low),
         battery_low=obs.battery_low,
         battery_critical=obs.battery_critical,
-        light_seen=any_lit(sweep.light, config.ranks.dark_margin_counts),
+        light_seen=any_lit(sweep.light, margin),
     )
 
 

@@ -260,3 +260,19 @@ def test_replay_rebuilds_a_run_recorded_before_presets_on_the_paper_preset():
     assert rebuilt.to_dict() == recorded
     new = load_humaq_config().to_dict()
     assert load_humaq_config(_with_preset(new)).to_dict() == new  # a new record as it is
+
+
+def test_the_dark_margin_follows_the_sweeps_own_noise():
+    from companion.humaq.states import dark_margin_of
+
+    night = [3.0, 3.0, 3.0, 4.0, 9.0, 4.0, 3.0, 2.0]  # a faint lamp in sector 4, 1-count noise
+    day = [260.0, 250.0, 270.0, 255.0, 265.0, 262.0, 258.0, 300.0]  # 10-count noise
+    assert dark_margin_of(night, 6.0) == 6.0  # a fixed margin: the lamp reads dark
+    assert dark_margin_of(night, 2.0, 3.0) == pytest.approx(3.0 * 1.4826 * 0.5)
+    assert dark_margin_of(day, 2.0, 3.0) == pytest.approx(3.0 * 1.4826 * 5.0)
+    assert dark_margin_of([5.0] * 8, 2.0, 3.0) == 2.0  # no spread: the floor
+    margin = cfg(ranks={"dark_margin_counts": 2.0, "dark_margin_sigmas": 3.0})
+    seen = perceive(obs(tuple(night)), 0, margin)
+    assert seen.light_seen and seen.ranks[0] == 4
+    fixed = perceive(obs(tuple(night)), 0, cfg(ranks={"dark_margin_counts": 6.0}))
+    assert not fixed.light_seen
