@@ -138,3 +138,24 @@ def test_resume_reuses_only_identical_finished_trials(tmp_path: Path) -> None:
     )
     assert trial_file.stat().st_mtime_ns != stamp  # a different setting runs the trial again
     assert {r.updates for r in changed} == {4}
+
+
+def test_preset_reaches_every_core_method_and_humaq_paper_keeps_its_own(tmp_path: Path) -> None:
+    from mission.campaign_cli import _parser, _plan
+
+    settings = default_settings()
+    args = _parser(settings).parse_args(
+        ["--mission", "indoor", "--method", "humaq,humaq_paper,fresh", "--out", str(tmp_path)]
+    )
+    plain = _plan(args, settings)
+    assert plain.method_settings("humaq")["humaq"] == {}
+    assert plain.method_settings("humaq_paper")["humaq"] == {"preset": "paper"}
+    args.preset = "paper"
+    paper = _plan(args, settings)
+    for method in ("humaq", "fresh", "humaq_paper"):
+        assert paper.method_settings(method)["humaq"]["preset"] == "paper"
+    assert settings["core"] == {}  # the defaults are left as they were
+    from mission.methods import build_policy
+
+    policy = build_policy("humaq", paper.method_settings("humaq"), 0)
+    assert policy.config.preset == "paper"
