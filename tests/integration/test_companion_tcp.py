@@ -59,8 +59,11 @@ def setpoint_gaps_s(msgs: list) -> list[float]:
 def tlog_messages(path: Path) -> list:
     log = mavutil.mavlink_connection(str(path))
     out = []
-    while (m := log.recv_match()) is not None:
-        out.append(m)
+    try:
+        while (m := log.recv_match()) is not None:
+            out.append(m)
+    finally:
+        log.close()  # an unclosed log warns later, in whatever test the collector runs
     return out
 
 

@@ -15,7 +15,13 @@ from companion.humaq.learner import HuMAQ
 from companion.link import VirtualLink
 from sitl.virtual import VirtualSitl
 
-BASE = {"watchdog": {"stall_timeout_s": 0.0}, "goal": {"light_threshold": 700.0}}
+# The controller under test, not the learner: the paper preset's slow untrained rover keeps a
+# run going for the updates these tests need (the default learner reaches the lamp in ~6).
+BASE = {
+    "watchdog": {"stall_timeout_s": 0.0},
+    "goal": {"light_threshold": 700.0},
+    "humaq": {"preset": "paper"},
+}
 
 
 def config(**tables):

@@ -35,7 +35,10 @@ def record_in_process(run_dir: Path, *, seed: int = SEED, updates: int = UPDATES
     cfg = with_overrides(
         load_config(),
         {"run": {"seed": seed, "max_updates": updates},
-         "goal": {"light_threshold": mission.goal.light_threshold}},
+         "goal": {"light_threshold": mission.goal.light_threshold},
+         # the paper preset: its untrained rover explores by softmax and is far from the
+         # lamp for all the updates, so other tables and seeds decide differently (what-if)
+         "humaq": {"preset": "paper"}},
     )  # fmt: skip
     policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
     sitl = VirtualSitl(mission, seed=seed)
@@ -259,7 +262,8 @@ def test_campaign_set_b_replays_after_set_a(tmp_path):
     cfg = with_overrides(
         load_config(),
         {"run": {"seed": SEED, "max_updates": 3},
-         "goal": {"light_threshold": mission.goal.light_threshold}},
+         "goal": {"light_threshold": mission.goal.light_threshold},
+         "humaq": {"preset": "paper"}},  # softmax: every decision depends on the generator
     )  # fmt: skip
     policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(SEED))
     for name in ("A", "B"):
@@ -353,7 +357,7 @@ def test_time_limited_run_replays_to_its_stop(tmp_path):
     """A run the campaign's time limit stopped records where (stop_after_messages); replay
     stops at the same point and reproduces every command."""
     (run,) = _campaign_sets(
-        tmp_path, 1, {"max_sim_time_s": 40.0, "companion": {"run": {"max_updates": 0}}}
+        tmp_path, 1, {"max_sim_time_s": 15.0, "companion": {"run": {"max_updates": 0}}}
     )
     assert run.end_reason == "time_limit", run
     summary = json.loads(Path(run.run_dir, "run.json").read_text())["summary"]

@@ -90,6 +90,9 @@ def companion_tables(resume: bool = True, **extra: Any) -> dict[str, Any]:
     tables: dict[str, Any] = {
         "link": {"reconnect": {"backoff_initial_s": 0.3, "backoff_max_s": 1.0, "resume": resume}},
         "run": {"save_every_updates": 1},
+        # the paper preset's untrained rover stays far from the lamp through a scenario's
+        # runs, so a run ends by its update limit, not at the goal
+        "humaq": {"preset": "paper"},
     }
     for key, value in extra.items():
         tables.setdefault(key, {}).update(value)

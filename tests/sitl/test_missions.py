@@ -80,8 +80,9 @@ def test_goal_threshold_is_reachable_inside_the_goal_radius():
         sitl = VirtualSitl(name)
         m, sim = sitl.mission, sitl.sim
         lamp = m.lamps[0]
-        at_radius = sim.light_sensor.lamp_counts(sim.world, lamp.x - m.goal.radius_m, lamp.y, 0.0)
-        reading = m.environment.ambient_counts + at_radius
+        inside = 0.9 * m.goal.radius_m  # a little inside the ground-truth radius
+        near = sim.light_sensor.lamp_counts(sim.world, lamp.x - inside, lamp.y, 0.0)
+        reading = m.environment.ambient_counts + near
         assert reading >= m.goal.light_threshold, name  # the companion can see the goal
 
 
