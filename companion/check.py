@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Final
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -37,17 +37,17 @@ from companion.vehicle import (
     rangefinder_type_problem,
 )
 
-OK: Final = "ok"
-WARN: Final = "warn"  # a run would start, but look at this
-FAIL: Final = "fail"  # a run would not start (or would be pointless)
-SKIPPED: Final = "skipped"  # not checked: an earlier item failed in a way that hides it
+OK = "ok"
+WARN = "warn"  # a run would start, but look at this
+FAIL = "fail"  # a run would not start (or would be pointless)
+SKIPPED = "skipped"  # not checked: an earlier item failed in a way that hides it
 
 # the items after the link, in report order (all skipped when there is no autopilot)
-AFTER_LINK: Final = (
+AFTER_LINK = (
     "autopilot", "position", "parameters", "light", "rangefinder", "battery", "guided",
 )  # fmt: skip
 # AUTOPILOT_VERSION.flight_sw_version's last byte (FIRMWARE_VERSION_TYPE)
-_RELEASE_TYPES: Final = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
+_RELEASE_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
 
 
 @dataclass

@@ -7,15 +7,14 @@ and the README). A closed stdout (`humaq ... | head`) ends a command quietly (mi
 from __future__ import annotations
 
 import argparse
-from typing import Final
 
-EXIT_OK: Final = 0
-EXIT_FAILED: Final = 1
-EXIT_BAD_INPUT: Final = 2
-EXIT_NO_VEHICLE: Final = 3
-EXIT_INTERRUPTED: Final = 130
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_NO_VEHICLE = 3
+EXIT_INTERRUPTED = 130
 
-EXIT_CODES_HELP: Final = """\
+EXIT_CODES_HELP = """\
 exit codes (every humaq command):
   0    done: the run completed, the check passed, the output was printed
   1    it ran and the outcome is a failure: a run ended abnormally (loss of control,

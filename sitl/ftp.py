@@ -12,18 +12,17 @@ from __future__ import annotations
 
 import errno
 import struct
-from typing import Final
 
-OP_NONE: Final = 0
-OP_TERMINATE_SESSION: Final = 1
-OP_RESET_SESSIONS: Final = 2
-OP_ACK: Final = 128
-OP_NAK: Final = 129
-ERR_FAIL_ERRNO: Final = 2
-HOUSEKEEPING: Final = frozenset({OP_NONE, OP_TERMINATE_SESSION, OP_RESET_SESSIONS})
-PAYLOAD_LEN: Final = 251
+OP_NONE = 0
+OP_TERMINATE_SESSION = 1
+OP_RESET_SESSIONS = 2
+OP_ACK = 128
+OP_NAK = 129
+ERR_FAIL_ERRNO = 2
+HOUSEKEEPING = frozenset({OP_NONE, OP_TERMINATE_SESSION, OP_RESET_SESSIONS})
+PAYLOAD_LEN = 251
 # seq (uint16), session, opcode, size, req_opcode, burst_complete, padding, offset (uint32)
-_HEADER: Final = struct.Struct("<HBBBBBxI")
+_HEADER = struct.Struct("<HBBBBBxI")
 
 
 def reply(payload: bytes) -> bytes | None:

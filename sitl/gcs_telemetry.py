@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -20,41 +20,41 @@ if TYPE_CHECKING:
     from sitl.simulator import Simulator
 
 # a healthy board at rest (the figures 4.7 SITL reports, rounded)
-VCC_MV: Final = 5000  # POWER_STATUS board supply
-FREE_MEMORY_BYTES: Final = 131072  # MEMINFO
-IMU_TEMPERATURE_CDEG: Final = 4500  # RAW_IMU / SCALED_IMU* temperature, centi-degrees C
-AIR_TEMPERATURE_CDEG: Final = 2500  # SCALED_PRESSURE* temperature
-GRAVITY_MG: Final = 1000  # RAW_IMU / SCALED_IMU* z acceleration at rest, milli-g (z down: -1 g)
-GRAVITY_M_S2: Final = 9.80665  # SIMSTATE z acceleration
-EARTH_FIELD_MGAUSS: Final = (220.0, 450.0)  # horizontal and downward field near home (CMAC)
-GPS_SATELLITES: Final = 10
-GPS_EPH_CM: Final = 121  # HDOP x 100
-GPS_EPV_CM: Final = 200
-GPS_H_ACC_MM: Final = 300
-GPS_V_ACC_MM: Final = 500
-GPS_VEL_ACC_MM_S: Final = 40
-VIBRATION_M_S2: Final = 0.01
-RC_CHANNELS_SENT: Final = 16  # SITL's simulated RC input, every stick centred
-RC_CENTRE_US: Final = 1500
-SEA_LEVEL_HPA: Final = 1013.25  # ISA: pressure at the home altitude
-ISA_LAPSE: Final = 2.25577e-5  # per metre
-ISA_EXPONENT: Final = 5.25588
+VCC_MV = 5000  # POWER_STATUS board supply
+FREE_MEMORY_BYTES = 131072  # MEMINFO
+IMU_TEMPERATURE_CDEG = 4500  # RAW_IMU / SCALED_IMU* temperature, centi-degrees C
+AIR_TEMPERATURE_CDEG = 2500  # SCALED_PRESSURE* temperature
+GRAVITY_MG = 1000  # RAW_IMU / SCALED_IMU* z acceleration at rest, milli-g (z down: -1 g)
+GRAVITY_M_S2 = 9.80665  # SIMSTATE z acceleration
+EARTH_FIELD_MGAUSS = (220.0, 450.0)  # horizontal and downward field near home (CMAC)
+GPS_SATELLITES = 10
+GPS_EPH_CM = 121  # HDOP x 100
+GPS_EPV_CM = 200
+GPS_H_ACC_MM = 300
+GPS_V_ACC_MM = 500
+GPS_VEL_ACC_MM_S = 40
+VIBRATION_M_S2 = 0.01
+RC_CHANNELS_SENT = 16  # SITL's simulated RC input, every stick centred
+RC_CENTRE_US = 1500
+SEA_LEVEL_HPA = 1013.25  # ISA: pressure at the home altitude
+ISA_LAPSE = 2.25577e-5  # per metre
+ISA_EXPONENT = 5.25588
 
-AHRS: Final = Packer(mav.MAVLink_ahrs_message)
-AHRS2: Final = Packer(mav.MAVLink_ahrs2_message)
-GPS_RAW_INT: Final = Packer(mav.MAVLink_gps_raw_int_message)
-MEMINFO: Final = Packer(mav.MAVLink_meminfo_message)
-MISSION_CURRENT: Final = Packer(mav.MAVLink_mission_current_message)
-POWER_STATUS: Final = Packer(mav.MAVLink_power_status_message)
-RAW_IMU: Final = Packer(mav.MAVLink_raw_imu_message)
-RC_CHANNELS: Final = Packer(mav.MAVLink_rc_channels_message)
-RC_CHANNELS_SCALED: Final = Packer(mav.MAVLink_rc_channels_scaled_message)
-SCALED_IMU2: Final = Packer(mav.MAVLink_scaled_imu2_message)
-SCALED_IMU3: Final = Packer(mav.MAVLink_scaled_imu3_message)
-SCALED_PRESSURE: Final = Packer(mav.MAVLink_scaled_pressure_message)
-SCALED_PRESSURE2: Final = Packer(mav.MAVLink_scaled_pressure2_message)
-SIMSTATE: Final = Packer(mav.MAVLink_simstate_message)
-VIBRATION: Final = Packer(mav.MAVLink_vibration_message)
+AHRS = Packer(mav.MAVLink_ahrs_message)
+AHRS2 = Packer(mav.MAVLink_ahrs2_message)
+GPS_RAW_INT = Packer(mav.MAVLink_gps_raw_int_message)
+MEMINFO = Packer(mav.MAVLink_meminfo_message)
+MISSION_CURRENT = Packer(mav.MAVLink_mission_current_message)
+POWER_STATUS = Packer(mav.MAVLink_power_status_message)
+RAW_IMU = Packer(mav.MAVLink_raw_imu_message)
+RC_CHANNELS = Packer(mav.MAVLink_rc_channels_message)
+RC_CHANNELS_SCALED = Packer(mav.MAVLink_rc_channels_scaled_message)
+SCALED_IMU2 = Packer(mav.MAVLink_scaled_imu2_message)
+SCALED_IMU3 = Packer(mav.MAVLink_scaled_imu3_message)
+SCALED_PRESSURE = Packer(mav.MAVLink_scaled_pressure_message)
+SCALED_PRESSURE2 = Packer(mav.MAVLink_scaled_pressure2_message)
+SIMSTATE = Packer(mav.MAVLink_simstate_message)
+VIBRATION = Packer(mav.MAVLink_vibration_message)
 
 
 class GcsTelemetry:

@@ -15,18 +15,18 @@ Two default sets (sitl/defaults.toml [streams] default_set):
 
 from __future__ import annotations
 
-from typing import Final, NamedTuple
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.params import ParamStore
 
-ARDUPILOT: Final = "ardupilot"
-COMPANION: Final = "companion"
-DEFAULT_SETS: Final = (ARDUPILOT, COMPANION)
-PHASE_STEP_S: Final = 0.01  # the n-th message of a group is first due n x this after link open
-HEARTBEAT_INTERVAL_S: Final = 1.0  # GCS_MAVLINK sends HEARTBEAT at 1 Hz, whatever the rates
-PARAM_PREFIX: Final = "MAV1_"  # every link of the simulator starts from the first channel's
+ARDUPILOT = "ardupilot"
+COMPANION = "companion"
+DEFAULT_SETS = (ARDUPILOT, COMPANION)
+PHASE_STEP_S = 0.01  # the n-th message of a group is first due n x this after link open
+HEARTBEAT_INTERVAL_S = 1.0  # GCS_MAVLINK sends HEARTBEAT at 1 Hz, whatever the rates
+PARAM_PREFIX = "MAV1_"  # every link of the simulator starts from the first channel's
 
 
 class Group(NamedTuple):
@@ -38,7 +38,7 @@ class Group(NamedTuple):
     messages: tuple[int, ...]
 
 
-GROUPS: Final[tuple[Group, ...]] = (
+GROUPS: tuple[Group, ...] = (
     Group("RAW_SENS", mav.MAV_DATA_STREAM_RAW_SENSORS, (
         mav.MAVLINK_MSG_ID_RAW_IMU, mav.MAVLINK_MSG_ID_SCALED_IMU2,
         mav.MAVLINK_MSG_ID_SCALED_IMU3, mav.MAVLINK_MSG_ID_SCALED_PRESSURE,
@@ -63,7 +63,7 @@ GROUPS: Final[tuple[Group, ...]] = (
 )  # fmt: skip
 
 # the messages the companion reads (or logs) of the groups: its in-process default set
-COMPANION_MESSAGES: Final = frozenset({
+COMPANION_MESSAGES = frozenset({
     mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
     mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_VFR_HUD,
@@ -72,10 +72,10 @@ COMPANION_MESSAGES: Final = frozenset({
     mav.MAVLINK_MSG_ID_RANGEFINDER,
 })  # fmt: skip
 # sent only with a rangefinder configured (RNGFND1_TYPE != 0)
-RANGEFINDER_MESSAGES: Final = frozenset(
+RANGEFINDER_MESSAGES = frozenset(
     {mav.MAVLINK_MSG_ID_DISTANCE_SENSOR, mav.MAVLINK_MSG_ID_RANGEFINDER}
 )
-GROUP_BY_STREAM_ID: Final = {g.stream_id: g for g in GROUPS}
+GROUP_BY_STREAM_ID = {g.stream_id: g for g in GROUPS}
 
 
 class Stream(NamedTuple):
