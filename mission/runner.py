@@ -19,7 +19,7 @@ from typing import Any
 
 from companion.config import CompanionConfig, load_config, with_overrides
 from companion.controller import INTERRUPTED, run_mission
-from companion.humaq.types import Policy
+from companion.humaq.types import Observation, Policy, UpdateRecord
 from companion.link import VirtualLink
 from mission.gc_pause import gc_paused
 from sitl.missions import Mission, MissionError, load_mission
@@ -33,7 +33,6 @@ from sitl.virtual import VirtualSitl
 RUNNER_SIM_CONFIG: dict[str, Any] = {"streams": {"default_set": "companion"}}
 TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
 EMBEDDED_SUFFIX = "(embedded)"  # how sitl.missions marks an embedded mission's source
-UPDATES_FILE = "updates.jsonl"  # the companion's per-update record in a run directory
 
 
 @dataclass(frozen=True)
@@ -189,6 +188,13 @@ def run_once(
     sim = VirtualSitl(m, seed=int(sim_seed), config=sim_config)
     core = sim.sim  # read directly by the callbacks below, polled after every message
     link = VirtualLink(sim.connect())
+    low_battery = 0
+
+    def count_low_battery(rec: UpdateRecord, obs: Observation) -> None:
+        nonlocal low_battery
+        if obs.battery_low:  # decided on a low battery: Case I
+            low_battery += 1
+
     wall0 = time.perf_counter()
     try:
         with gc_paused():
@@ -198,6 +204,7 @@ def run_once(
                 policy,
                 run_dir,
                 stop_requested=lambda: core.time_s >= time_limit,
+                on_update=count_low_battery,
                 connect_url=f"virtual:{m.name}?seed={sim_seed}",
                 record_extra={"mission": mission_ref(m)},
                 # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
@@ -228,14 +235,5 @@ def run_once(
         wall_s=wall,
         run_dir=str(run_dir),
         update_limit=int(config.run.max_updates),
-        low_battery_updates=_low_battery_updates(Path(run_dir)),
+        low_battery_updates=low_battery,
     )
-
-
-def _low_battery_updates(run_dir: Path) -> int:
-    """How many of the run's updates were decided on a low battery (its updates.jsonl)."""
-    path = run_dir / UPDATES_FILE
-    if not path.is_file():
-        return 0
-    with path.open(encoding="utf-8") as f:
-        return sum(1 for line in f if json.loads(line).get("battery_low"))
