@@ -308,11 +308,9 @@ def innate_prior(name: str, n_states: int, arbiter: Arbiter, config: HumaqConfig
     values = np.zeros((n_states, arbiter.action_widths()[name]))
     moves = arbiter.column_moves(name)
     if name == "goal" and prior.goal_toward_brightest > 0.0:
-        for state in range(n_states):
-            b1 = decode_goal_state(split_goal_state(state)[1])[0]
-            for column, (sector, _) in enumerate(moves):
-                if sector == b1:
-                    values[state, column] += prior.goal_toward_brightest
+        b1 = np.array([decode_goal_state(split_goal_state(x)[1])[0] for x in range(n_states)])
+        for column, (sector, _) in enumerate(moves):
+            values[:, column] += prior.goal_toward_brightest * (b1 == sector)
     if name == "obstacle" and prior.obstacle_per_speed_level > 0.0:
         for column, (_, level) in enumerate(moves):
             if level is not None:

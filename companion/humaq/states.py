@@ -58,19 +58,23 @@ def brightest_sectors(
     if values.shape != (N_SECTORS,):
         raise ValueError(f"expected {N_SECTORS} light readings (one per sector), got {len(values)}")
     if dark_margin > 0.0:
-        dark = values <= np.median(values) + dark_margin
-        values = np.where(dark, -np.inf, values)  # all dark readings tie -> sector order
+        values = np.where(lit_sectors(values, dark_margin), values, -np.inf)  # dark ones tie
     order = np.argsort(-values, kind="stable")  # stable: equal readings keep sector order
     return int(order[0]), int(order[1]), int(order[2])
 
 
-def any_lit(light: tuple[float, ...] | list[float], dark_margin: float = 0.0) -> bool:
-    """Whether some reading stands above the sweep's median by more than `dark_margin` (with
-    no margin every sweep counts as lit: the paper ranks every sector)."""
-    if dark_margin <= 0.0:
-        return True
+def lit_sectors(
+    light: tuple[float, ...] | list[float] | np.ndarray, dark_margin: float
+) -> np.ndarray:
+    """Which readings stand above the sweep's median by more than `dark_margin`."""
     values = np.asarray(light, dtype=float)
-    return bool((values > np.median(values) + dark_margin).any())
+    return values > np.median(values) + dark_margin
+
+
+def any_lit(light: tuple[float, ...] | list[float], dark_margin: float = 0.0) -> bool:
+    """Whether some sector is lit (with no margin every sweep counts as lit: the paper ranks
+    every sector)."""
+    return dark_margin <= 0.0 or bool(lit_sectors(light, dark_margin).any())
 
 
 def goal_state(b1: int, b2: int, b3: int, rep: int) -> int:
