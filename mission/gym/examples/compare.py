@@ -136,6 +136,15 @@ def plot(results: dict[str, list[list[EpisodeResult]]], path: Path, title: str) 
     fig.savefig(path, dpi=100, bbox_inches="tight")
 
 
+def write_outputs(results: dict[str, list[list[EpisodeResult]]], out: Path, mission: str) -> None:
+    """updates.csv and updates.png in `out`, and each agent's mean updates per episode."""
+    write_csv(results, out / "updates.csv")
+    plot(results, out / "updates.png", f"HumaqRover-v0, {mission}")
+    for name, trials in results.items():
+        print(f"  {name:12s} " + " ".join(f"{u:6.1f}" for u in mean_updates(trials)))
+    print(f"wrote {out / 'updates.csv'} and {out / 'updates.png'}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--out", type=Path, required=True, help="directory for updates.csv/.png")
@@ -149,13 +158,9 @@ def main(argv: list[str] | None = None) -> int:
             settings["compare"][key] = getattr(args, key)
     args.out.mkdir(parents=True, exist_ok=True)
     results = run(settings)
-    write_csv(results, args.out / "updates.csv")
     mission_name = settings["compare"]["mission"]
-    plot(results, args.out / "updates.png", f"HumaqRover-v0, {mission_name}")
     print(f"\nmean updates per episode ({mission_name}):")
-    for name, trials in results.items():
-        print(f"  {name:12s} " + " ".join(f"{u:6.1f}" for u in mean_updates(trials)))
-    print(f"wrote {args.out / 'updates.csv'} and {args.out / 'updates.png'}")
+    write_outputs(results, args.out, mission_name)
     return 0
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from mission.gym.agents import MethodAgent
 from mission.gym.examples import load_example_config
-from mission.gym.examples.compare import make_env, mean_updates, play, plot, write_csv
+from mission.gym.examples.compare import make_env, play, write_outputs
 
 ALGORITHMS = ("dqn", "ppo")
 MISSING = (
@@ -94,11 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         dict_env.close()
     args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(results, args.out / "updates.csv")
-    plot(results, args.out / "updates.png", f"HumaqRover-v0, {c['mission']}")
-    for name, trials in results.items():
-        print(f"  {name:12s} " + " ".join(f"{u:6.1f}" for u in mean_updates(trials)))
-    print(f"wrote {args.out / 'updates.csv'} and {args.out / 'updates.png'}")
+    write_outputs(results, args.out, c["mission"])
     return 0
 
 
