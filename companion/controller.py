@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 from companion.config import CompanionConfig
 from companion.head import Head, SensorTimeout
@@ -42,16 +42,16 @@ from companion.vehicle import (
 )
 
 # end reasons (run.json, --json, RunSummary.end_reason)
-GOAL: Final = "goal"
-HUNGER: Final = "hunger_shutdown"
-UPDATE_LIMIT: Final = "update_limit"
-LOSS_OF_CONTROL: Final = "loss_of_control"
-LINK_LOST: Final = "link_lost"
-INTERRUPTED: Final = "interrupted"
-WATCHDOG: Final = "watchdog"
-PREFLIGHT: Final = "preflight_failed"
-CONNECT_FAILED: Final = "connect_failed"
-ERROR: Final = "error"
+GOAL = "goal"
+HUNGER = "hunger_shutdown"
+UPDATE_LIMIT = "update_limit"
+LOSS_OF_CONTROL = "loss_of_control"
+LINK_LOST = "link_lost"
+INTERRUPTED = "interrupted"
+WATCHDOG = "watchdog"
+PREFLIGHT = "preflight_failed"
+CONNECT_FAILED = "connect_failed"
+ERROR = "error"
 
 
 @dataclass
@@ -371,7 +371,7 @@ class _Run:
     def reconnect(self) -> bool:
         """After link loss: backoff, reopen, and resume only if the vehicle is still ours."""
         rc = self.config.link.reconnect
-        exc: Exception  # the clauses below bind different types (compiled code needs one)
+        exc: Exception
         if not rc.enabled or self.link_factory is None:
             return False
         delay = rc.backoff_initial_s
@@ -489,7 +489,7 @@ def run_mission(
         wall_sleep=wall_sleep,
     )
     reason, detail = ERROR, ""
-    exc: BaseException  # the clauses below bind different types (compiled code needs one)
+    exc: BaseException
     try:
         try:
             run.start()

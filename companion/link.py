@@ -22,9 +22,8 @@ from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final, Protocol, TypeAlias
+from typing import Any, Protocol, TypeAlias
 
-from mypy_extensions import mypyc_attr
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -34,31 +33,29 @@ from companion.mavframe import V2_HEADER, FastDecoder, FastEncoder
 MAVLinkMessage: TypeAlias = mavlink.MAVLink_message
 
 # MAVLink2 signing timestamps count 10 us units since 2015-01-01 (MAVLink signing spec).
-_SIGNING_EPOCH_S: Final = 1420070400
-_SIGNING_TICKS_PER_S: Final = 100_000
-_READ_CHUNK: Final = 65536
-_V1: Final = mavlink.PROTOCOL_MARKER_V1
-_V2: Final = mavlink.PROTOCOL_MARKER_V2
-_MAGIC: Final = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
-_SIGNED: Final = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNING_EPOCH_S = 1420070400
+_SIGNING_TICKS_PER_S = 100_000
+_READ_CHUNK = 65536
+_V1 = mavlink.PROTOCOL_MARKER_V1
+_V2 = mavlink.PROTOCOL_MARKER_V2
+_MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 # a frame's bytes around its payload: header (magic included) and CRC, and the signature
-_V2_OVERHEAD: Final = mavlink.HEADER_LEN_V2 + 2
-_V2_SIGNED_OVERHEAD: Final = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-_V1_OVERHEAD: Final = mavlink.HEADER_LEN_V1 + 2
-_DECODER: Final = FastDecoder()  # plans are per message type, shared by every link
-_ENCODER: Final = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
-_HEADER_V2: Final = mavlink.HEADER_LEN_V2
+_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2
+_V2_SIGNED_OVERHEAD = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
+_DECODER = FastDecoder()  # plans are per message type, shared by every link
+_ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
+_HEADER_V2 = mavlink.HEADER_LEN_V2
 # a frame's payload length byte; MAVLink2's incompat flags
-_LENGTH_AT: Final = 1
-_FLAGS_AT: Final = 2
+_LENGTH_AT = 1
+_FLAGS_AT = 2
 
 
-@mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible
 class LinkError(Exception):
     """The link cannot be opened or used (bad URL, unreachable port, bad signing key)."""
 
 
-@mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible
 class LinkLost(LinkError):
     """The peer went away (TCP EOF/reset, serial device gone): stop commanding.
 
@@ -157,7 +154,6 @@ class _EncoderFile:
         self._link._write(data if type(data) is bytes else bytes(data))
 
 
-@mypyc_attr(allow_interpreted_subclasses=True)  # compiled (setup.py), still extensible
 class Link(ABC):
     """A MAVLink link with the companion's identity; see the module docstring."""
 
@@ -441,7 +437,6 @@ def _accept_unsigned(_mav: Any, _msg_id: int) -> bool:
 class TcpLink(Link):
     """A TCP client (SITL's port 5760, a MAVLink router). EOF or reset raises LinkLost."""
 
-    # connect_timeout_s has no default: mypyc cannot compile a defaulted parameter before **kw
     def __init__(self, host: str, port: int, connect_timeout_s: float, **kw: Any) -> None:
         try:
             self._sock = socket.create_connection((host, port), timeout=connect_timeout_s)
@@ -613,11 +608,11 @@ def _split_serial(url: str) -> tuple[str, int]:
     return url, 115200
 
 
-_URL_HELP: Final = (
+_URL_HELP = (
     "expected tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial DEVICE,BAUD "
     "(e.g. /dev/ttyAMA0,921600)"
 )
-_UDP_PREFIXES: Final = ("udpin:", "udpout:", "udp:")
+_UDP_PREFIXES = ("udpin:", "udpout:", "udp:")
 
 
 def check_url(url: str) -> str:

@@ -35,31 +35,31 @@ from __future__ import annotations
 import operator
 import struct
 from collections.abc import Callable
-from typing import Any, Final
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-_V1: Final = mavlink.PROTOCOL_MARKER_V1
-_V2: Final = mavlink.PROTOCOL_MARKER_V2
+_V1 = mavlink.PROTOCOL_MARKER_V1
+_V2 = mavlink.PROTOCOL_MARKER_V2
 # header layouts, as pymavlink's own mav10_unpacker / mav20_unpacker (ints, not a magic char)
-_V1_HEADER: Final = struct.Struct("<BBBBBB")
-_V2_HEADER: Final = struct.Struct("<BBBBBBBHB")
-V2_HEADER: Final = _V2_HEADER  # for a splitter that hands decode_v2_fields the fields
-_HEADER_V1: Final = mavlink.HEADER_LEN_V1
-_HEADER_V2: Final = mavlink.HEADER_LEN_V2
-_SIGNED: Final = mavlink.MAVLINK_IFLAG_SIGNED
+_V1_HEADER = struct.Struct("<BBBBBB")
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+V2_HEADER = _V2_HEADER  # for a splitter that hands decode_v2_fields the fields
+_HEADER_V1 = mavlink.HEADER_LEN_V1
+_HEADER_V2 = mavlink.HEADER_LEN_V2
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 # pymavlink's own handle on fastcrc's CRC-16/MCRF4XX (None without fastcrc: x25crc then)
-_FASTCRC: Final = getattr(mavlink, "mcrf4xx", None)
+_FASTCRC = getattr(mavlink, "mcrf4xx", None)
 # pymavlink keeps `_payload` as msgbuf[6:-2] for both versions; mirrored for identical objects
-_PAYLOAD_FROM: Final = mavlink.HEADER_LEN_V1
-_Header: Final = mavlink.MAVLink_header
-_new: Final = object.__new__
-_CRC: Final = struct.Struct("<H")  # the CRC after the payload, as pymavlink's _pack() packs it
-_SEQ_MOD: Final = 256  # sequence numbers wrap as pymavlink's send() wraps them
-_V2_WIRE: Final = "2.0"  # the dialect module's WIRE_PROTOCOL_VERSION when _pack() writes MAVLink2
+_PAYLOAD_FROM = mavlink.HEADER_LEN_V1
+_Header = mavlink.MAVLink_header
+_new = object.__new__
+_CRC = struct.Struct("<H")  # the CRC after the payload, as pymavlink's _pack() packs it
+_SEQ_MOD = 256  # sequence numbers wrap as pymavlink's send() wraps them
+_V2_WIRE = "2.0"  # the dialect module's WIRE_PROTOCOL_VERSION when _pack() writes MAVLink2
 # `_NO_BYTES + frame` is bytearray(frame), a new bytearray holding a copy of the frame, without
 # the constructor's argument parsing (half the instructions); never changed itself
-_NO_BYTES: Final = bytearray()
+_NO_BYTES = bytearray()
 
 
 def _plain_attributes() -> frozenset[str]:
@@ -68,16 +68,16 @@ def _plain_attributes() -> frozenset[str]:
     return frozenset(set(vars(hb)) - set(hb.fieldnames))
 
 
-_PLAIN_ATTRIBUTES: Final = _plain_attributes()
+_PLAIN_ATTRIBUTES = _plain_attributes()
 # what decode() sets after construction; filled in per message
-_DECODE_SETS: Final = ("_signed", "_msgbuf", "_payload", "_crc", "_header")
+_DECODE_SETS = ("_signed", "_msgbuf", "_payload", "_crc", "_header")
 # a string-field probe: a value no zero payload holds, to see what the constructor derives
-_PROBE: Final = b"probe"
+_PROBE = b"probe"
 # templates remembered per type with string fields (one per distinct name or param id;
 # STATUSTEXTs vary more: the memo starts afresh when full)
-_STRING_MEMO_MAX: Final = 256
-_IMMUTABLE: Final = (int, float, str, bytes, type(None))
-_ABSENT: Final = object()
+_STRING_MEMO_MAX = 256
+_IMMUTABLE = (int, float, str, bytes, type(None))
+_ABSENT = object()
 
 
 class _Plan:
@@ -199,7 +199,7 @@ def _x25crc(covered: bytes) -> int:
 
 
 # fastcrc starts from the algorithm's initial value 0xFFFF, as x25crc does
-_CRC16: Final[Callable[[bytes], int]] = _FASTCRC if _FASTCRC is not None else _x25crc
+_CRC16: Callable[[bytes], int] = _FASTCRC if _FASTCRC is not None else _x25crc
 
 
 class _Encoding:
@@ -402,7 +402,7 @@ class FastDecoder:
 
 
 # what decode() sets after construction, from a state maker's arguments
-_SET_BY_DECODE: Final = {
+_SET_BY_DECODE = {
     "_msgbuf": "buf",
     "_payload": f"buf[{_PAYLOAD_FROM}:-2]",
     "_crc": "crc",

@@ -11,7 +11,7 @@ import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Any, Final, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from filterpy.common import inv_diagonal
@@ -19,9 +19,9 @@ from filterpy.kalman import KalmanFilter
 
 from companion.config import BatteryConfig, LightConfig, RangeConfig, SensorsConfig
 
-UINT16_MAX: Final = 65535
-_MV_PER_V: Final = 1000.0
-_MS_PER_S: Final = 1000.0
+UINT16_MAX = 65535
+_MV_PER_V = 1000.0
+_MS_PER_S = 1000.0
 
 
 class Sample(NamedTuple):
@@ -36,7 +36,7 @@ class Sample(NamedTuple):
 
 # Sample((t, v)) without NamedTuple's Python-level __new__: the same tuple subclass instance,
 # one C call (40 samples a second)
-_sample: Final = functools.partial(tuple.__new__, Sample)
+_sample = functools.partial(tuple.__new__, Sample)
 
 
 class BatteryMonitor:

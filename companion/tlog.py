@@ -12,13 +12,13 @@ import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO, Final
+from typing import BinaryIO
 
-_STAMP: Final = struct.Struct(">Q")
-_US_PER_S: Final = 1_000_000
+_STAMP = struct.Struct(">Q")
+_US_PER_S = 1_000_000
 # int() of the stamp: math.trunc truncates a number exactly as int() does, without a call of
 # the int type's constructor (~500 instructions of a packet's ~4,200)
-_trunc: Final = math.trunc
+_trunc = math.trunc
 
 
 class TlogWriter:

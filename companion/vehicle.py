@@ -15,7 +15,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -24,30 +24,28 @@ from companion.config import CompanionConfig
 from companion.link import Link, LinkLost
 from companion.sensors import Sensors
 
-GUIDED: Final = 15
-HOLD: Final = 4
-MODE_NAMES: Final = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
+GUIDED = 15
+HOLD = 4
+MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
               7: "SIMPLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED"}  # fmt: skip
 
 # every custom_mode a Rover HEARTBEAT can carry (pymavlink's table of ArduPilot Rover's modes):
 # a number outside it is not a mode change but garbage or another vehicle
-ROVER_MODES: Final = frozenset(mavutil.mode_mapping_rover)
+ROVER_MODES = frozenset(mavutil.mode_mapping_rover)
 
-ACK_NAMES: Final = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+ACK_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
              4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}  # fmt: skip
 
 # SERVOn_FUNCTION values for which ArduPilot accepts DO_SET_SERVO besides 0 (Disabled):
 # RCPassThru and RCIN1..16. SRV_Channel::output_ch then copies RC input over the commanded
 # PWM every loop, so for a head servo they are a misconfiguration too: only 0 is right.
-SERVO_FUNCTIONS_PASSTHROUGH: Final = {1, *range(51, 67)}
+SERVO_FUNCTIONS_PASSTHROUGH = {1, *range(51, 67)}
 # EKF_STATUS_REPORT flags a rover needs before it can drive (EKF_STATUS_FLAGS).
-EKF_READY_FLAGS: Final = (
-    mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_ABS
-)
-_TYPE_MASK_ATTITUDE: Final = 7  # ignore body roll/pitch/yaw rates: q + thrust only
-_TYPE_MASK_VEL_YAW: Final = 2535  # LOCAL_NED: use vx, vy, vz and yaw only
-_STATUSTEXT_KEEP: Final = 50
-_TWO_PI: Final = 2 * math.pi
+EKF_READY_FLAGS = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_ABS
+_TYPE_MASK_ATTITUDE = 7  # ignore body roll/pitch/yaw rates: q + thrust only
+_TYPE_MASK_VEL_YAW = 2535  # LOCAL_NED: use vx, vy, vz and yaw only
+_STATUSTEXT_KEEP = 50
+_TWO_PI = 2 * math.pi
 
 
 def _attitude_sane(msg: Any) -> bool:
@@ -63,7 +61,7 @@ def _hud_sane(msg: Any) -> bool:
 
 # per message type: what a healthy autopilot's message satisfies; others are dropped whole
 # (a non-finite ATTITUDE would become a NaN heading, and a NaN setpoint)
-_SANE: Final[dict[str, Callable[[Any], bool]]] = {"ATTITUDE": _attitude_sane, "VFR_HUD": _hud_sane}
+_SANE: dict[str, Callable[[Any], bool]] = {"ATTITUDE": _attitude_sane, "VFR_HUD": _hud_sane}
 # a message type's plausibility check (None: none) and its handlers, in order
 _Route = tuple[Callable[[Any], bool] | None, tuple[Callable[[Any], None], ...]]
 

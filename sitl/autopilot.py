@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from sitl.link import Link
     from sitl.simulator import Simulator
 
-MODES: Final[dict[int, str]] = {
+MODES: dict[int, str] = {
     0: "MANUAL",
     1: "ACRO",
     3: "STEERING",
@@ -34,37 +34,37 @@ MODES: Final[dict[int, str]] = {
     12: "SMART_RTL",
     15: "GUIDED",
 }
-MANUAL: Final = 0
-ACRO: Final = 1
-STEERING: Final = 3
-HOLD: Final = 4
-GUIDED: Final = 15
-AUTO: Final = 10
-RTL: Final = 11
-SMART_RTL: Final = 12
-_MANUAL_INPUT_MODES: Final = frozenset({MANUAL, ACRO, STEERING})  # Mode::has_manual_input()
+MANUAL = 0
+ACRO = 1
+STEERING = 3
+HOLD = 4
+GUIDED = 15
+AUTO = 10
+RTL = 11
+SMART_RTL = 12
+_MANUAL_INPUT_MODES = frozenset({MANUAL, ACRO, STEERING})  # Mode::has_manual_input()
 # Mode::is_autopilot_mode()
-_AUTOPILOT_MODES: Final = frozenset({5, 6, 8, 9, AUTO, RTL, SMART_RTL, GUIDED})
+_AUTOPILOT_MODES = frozenset({5, 6, 8, 9, AUTO, RTL, SMART_RTL, GUIDED})
 # modes that cannot be entered without a position estimate (GUIDED can: DESIGN §3)
-_NEED_POSITION: Final = frozenset({5, 6, 7, 8, 9, AUTO, RTL, SMART_RTL})
+_NEED_POSITION = frozenset({5, 6, 7, 8, 9, AUTO, RTL, SMART_RTL})
 
 # AP_ServoRelayEvents::do_set_servo: none, RC pass-thru (manual), sprayer pump and spinner,
 # gripper, RCIN1..16; any other SERVOn_FUNCTION means "already in use"
-SERVO_FUNCTIONS_FREE_FOR_DO_SET_SERVO: Final = frozenset({0, 1, 22, 23, 28, *range(51, 67)})
-GUIDED_TIMEOUT_S: Final = 3.0  # mode_guided.cpp: hard-coded, not a parameter
-FORCE_ARM_MAGIC: Final = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks
-UNSIGNED_ACCEPT_LIST: Final = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS, mav.MAVLINK_MSG_ID_RADIO})
+SERVO_FUNCTIONS_FREE_FOR_DO_SET_SERVO = frozenset({0, 1, 22, 23, 28, *range(51, 67)})
+GUIDED_TIMEOUT_S = 3.0  # mode_guided.cpp: hard-coded, not a parameter
+FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the pre-arm checks
+UNSIGNED_ACCEPT_LIST = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS, mav.MAVLINK_MSG_ID_RADIO})
 
 # Rover's own SET_POSITION_TARGET type_mask bits (Rover/defines.h: x/y only)
-_POS_IGNORE: Final = 0b11
-_VEL_IGNORE: Final = 0b11 << 3
-_ACC_IGNORE: Final = 0b11 << 6
-_YAW_IGNORE: Final = 1 << 10
-_YAW_RATE_IGNORE: Final = 1 << 11
-_ATT_YAW_RATE_IGNORE: Final = 1 << 2
-_ATT_THROTTLE_IGNORE: Final = 1 << 6
-_PI: Final = math.pi  # module constants: no lookup of math's in the per-tick guidance
-_TAU: Final = math.tau
+_POS_IGNORE = 0b11
+_VEL_IGNORE = 0b11 << 3
+_ACC_IGNORE = 0b11 << 6
+_YAW_IGNORE = 1 << 10
+_YAW_RATE_IGNORE = 1 << 11
+_ATT_YAW_RATE_IGNORE = 1 << 2
+_ATT_THROTTLE_IGNORE = 1 << 6
+_PI = math.pi  # module constants: no lookup of math's in the per-tick guidance
+_TAU = math.tau
 
 
 def wrap_pi(a: float) -> float:

@@ -15,20 +15,20 @@ import random
 import re
 import struct
 from collections.abc import Iterable, Sequence
-from typing import Any, Final, NamedTuple, TypeAlias
+from typing import Any, NamedTuple, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.faults import FaultInjector
 from sitl.streams import GROUP_BY_STREAM_ID, GROUPS, Stream
 
-_FAST_CRC: Final = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
+_FAST_CRC = getattr(mav, "mcrf4xx", None)  # fastcrc's C routine, when pymavlink found it
 # len, incompat (0: unsigned), compat (0), seq, sysid, compid, msgid: after the marker
-_HEADER: Final = struct.Struct("<BxxBBB3s")
-_CRC_FIELD: Final = struct.Struct("<H")
+_HEADER = struct.Struct("<BxxBBB3s")
+_CRC_FIELD = struct.Struct("<H")
 
 
-_CRC_INIT: Final = 0xFFFF
+_CRC_INIT = 0xFFFF
 # pymavlink's generated MAVLink_*_message classes: untyped, so Any to the type checker
 MessageClass: TypeAlias = Any
 
@@ -69,8 +69,7 @@ class _PayloadSpec:
                 names.append(name)
                 if length:
                     arrays.append(i)
-        # (Any: one name gives the value itself, not a tuple; typed as a tuple, compiled
-        # code would refuse it)
+        # attrgetter of one name gives the value itself, not a 1-tuple
         get: Any = operator.attrgetter(*names)
         self.get = get if len(names) > 1 else (lambda m: (get(m),))
         self.arrays = frozenset(arrays)
@@ -78,7 +77,7 @@ class _PayloadSpec:
         self.ident = _ident(cls)
 
 
-_PAYLOAD_SPECS: Final[dict[MessageClass, _PayloadSpec]] = {}
+_PAYLOAD_SPECS: dict[MessageClass, _PayloadSpec] = {}
 
 
 def _payload_spec(cls: MessageClass) -> _PayloadSpec:
@@ -153,7 +152,7 @@ class _Layout:
         return self.pack(*values)
 
 
-_FORMAT_CODE: Final = re.compile(r"\d*[a-zA-Z?]")
+_FORMAT_CODE = re.compile(r"\d*[a-zA-Z?]")
 
 
 class Packer:
@@ -233,7 +232,7 @@ def _zero(cls: MessageClass, field: str) -> Any:
     return [0] * length if length else 0
 
 
-_new_tuple: Final = tuple.__new__
+_new_tuple = tuple.__new__
 
 
 class Outgoing(NamedTuple):
@@ -258,13 +257,13 @@ class Outgoing(NamedTuple):
 
 
 # incoming unsigned MAVLink2 frames: marker, len, incompat, compat, seq, sysid, compid, msgid
-_RX_HEADER: Final = struct.Struct("<xBBBBBBHB")  # pymavlink's mav20_unpacker, the marker skipped
-_V2_MARKER: Final = mav.PROTOCOL_MARKER_V2
-_V2_OVERHEAD: Final = mav.HEADER_LEN_V2 + 2  # header (marker included) and CRC around the payload
-_V2_HEADER_LEN: Final = mav.HEADER_LEN_V2
-_MSGID_HIGH_SHIFT: Final = 16
-_CRC_LEN: Final = 2
-_PAYLOAD_COPY_START: Final = 6  # decode() keeps msgbuf[6:-2] as _payload (sic), so do we
+_RX_HEADER = struct.Struct("<xBBBBBBHB")  # pymavlink's mav20_unpacker, the marker skipped
+_V2_MARKER = mav.PROTOCOL_MARKER_V2
+_V2_OVERHEAD = mav.HEADER_LEN_V2 + 2  # header (marker included) and CRC around the payload
+_V2_HEADER_LEN = mav.HEADER_LEN_V2
+_MSGID_HIGH_SHIFT = 16
+_CRC_LEN = 2
+_PAYLOAD_COPY_START = 6  # decode() keeps msgbuf[6:-2] as _payload (sic), so do we
 
 
 class _DecodePlan:
@@ -322,7 +321,7 @@ def _picker(picks: Sequence[int | slice]) -> Any:
     return pick
 
 
-_DECODE_PLANS: Final[dict[int, _DecodePlan]] = {}
+_DECODE_PLANS: dict[int, _DecodePlan] = {}
 
 
 def _decode_plan(msgid: int) -> _DecodePlan | None:

@@ -8,13 +8,11 @@ SYSID_MYGCS before 4.7); MAV1_* stream rates (SR0_* before 4.7).
 
 from __future__ import annotations
 
-from typing import Final
-
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.config import ConfigError, SimConfig
 
-_SERVO_SUFFIXES: Final = ("FUNCTION", "MIN", "MAX", "TRIM")
+_SERVO_SUFFIXES = ("FUNCTION", "MIN", "MAX", "TRIM")
 
 
 class ParamStore:

@@ -8,7 +8,7 @@ once: sitl.ftp). The vehicle's own behaviour
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -20,13 +20,13 @@ if TYPE_CHECKING:
     from sitl.link import Link
     from sitl.simulator import Simulator
 
-SIGNING_EPOCH_UNIX_S: Final = 1420070400  # MAVLink signing timestamps count from 2015-01-01
+SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink signing timestamps count from 2015-01-01
 
 # replies packed straight from their fields (sitl.link.Packer), as the telemetry is
-COMMAND_ACK: Final = Packer(mav.MAVLink_command_ack_message)
-PARAM_VALUE: Final = Packer(mav.MAVLink_param_value_message)
-TIMESYNC: Final = Packer(mav.MAVLink_timesync_message)
-FILE_TRANSFER_PROTOCOL: Final = Packer(mav.MAVLink_file_transfer_protocol_message)
+COMMAND_ACK = Packer(mav.MAVLink_command_ack_message)
+PARAM_VALUE = Packer(mav.MAVLink_param_value_message)
+TIMESYNC = Packer(mav.MAVLink_timesync_message)
+FILE_TRANSFER_PROTOCOL = Packer(mav.MAVLink_file_transfer_protocol_message)
 
 
 class Protocol:

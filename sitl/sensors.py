@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import math
 import random
-from typing import Final
 
 from sitl.config import LightSensorSection, RangefinderSection
 from sitl.environments import Terrain
 from sitl.world import World
 
-_PI: Final = math.pi  # module constants: no lookup of math's in the per-reading code
-_TAU: Final = math.tau
+_PI = math.pi  # module constants: no lookup of math's in the per-reading code
+_TAU = math.tau
 
 
 class LightSensor:

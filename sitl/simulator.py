@@ -13,7 +13,6 @@ import dataclasses
 import math
 import random
 from dataclasses import dataclass
-from typing import Final
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -30,9 +29,9 @@ from sitl.telemetry import NAMED_VALUE_FLOAT, Geo, Telemetry
 from sitl.vehicle import Battery, Head, RoverBody
 
 # PARAM_REQUEST_LIST answers are paced like ArduPilot's background sender
-PARAMS_PER_TICK: Final = 20
-_DUE_SLACK_S: Final = 1e-9  # a sensor reading is due this much before its time (float drift)
-_RAD_PER_DEG: Final = math.pi / 180.0  # CPython's math.radians factor (Modules/mathmodule.c)
+PARAMS_PER_TICK = 20
+_DUE_SLACK_S = 1e-9  # a sensor reading is due this much before its time (float drift)
+_RAD_PER_DEG = math.pi / 180.0  # CPython's math.radians factor (Modules/mathmodule.c)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -21,12 +21,12 @@ if TYPE_CHECKING:
     from sitl.simulator import Simulator
 
 # ArduPilot's Location scaling: metres per 1e-7 degree of latitude (AP_Math/location.h)
-LOCATION_SCALING_FACTOR: Final = 0.011131884502145034
-UINT16_MAX: Final = 0xFFFF
-INT16_MAX: Final = 0x7FFF
+LOCATION_SCALING_FACTOR = 0.011131884502145034
+UINT16_MAX = 0xFFFF
+INT16_MAX = 0x7FFF
 
 # EKF_STATUS_REPORT flags: a healthy EKF3 on a rover (attitude, velocities, positions)
-EKF_FLAGS_READY: Final = (
+EKF_FLAGS_READY = (
     mav.EKF_ATTITUDE
     | mav.EKF_VELOCITY_HORIZ
     | mav.EKF_VELOCITY_VERT
@@ -36,7 +36,7 @@ EKF_FLAGS_READY: Final = (
     | mav.EKF_PRED_POS_HORIZ_REL
     | mav.EKF_PRED_POS_HORIZ_ABS
 )
-EKF_FLAGS_WARMUP: Final = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
+EKF_FLAGS_WARMUP = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
 
 # SYS_STATUS sensor bits as Rover 4.7 SITL reports them with default parameters
 # (GCS_MAVLINK::update_sensor_status_flags and GCS_Rover::update_vehicle_sensor_status_flags).
@@ -44,51 +44,51 @@ EKF_FLAGS_WARMUP: Final = mav.EKF_ATTITUDE | mav.EKF_UNINITIALIZED
 # the four mode controllers; the geofence is present and healthy but enabled only with
 # FENCE_ENABLE (MAVProxy announces "fence breach" when a present fence is not healthy).
 _S = mav
-_SENSORS_BASE: Final = (
+_SENSORS_BASE = (
     _S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     | _S.MAV_SYS_STATUS_SENSOR_3D_MAG | _S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
     | _S.MAV_SYS_STATUS_SENSOR_GPS | _S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | _S.MAV_SYS_STATUS_SENSOR_RC_RECEIVER | _S.MAV_SYS_STATUS_AHRS
     | _S.MAV_SYS_STATUS_SENSOR_BATTERY | _S.MAV_SYS_STATUS_PREARM_CHECK
 )  # fmt: skip
-_STABILIZED: Final = (
+_STABILIZED = (
     _S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
 )
-_POSITION_CONTROL: Final = (
+_POSITION_CONTROL = (
     _S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
 )
-SENSORS_PRESENT: Final = (
+SENSORS_PRESENT = (
     _SENSORS_BASE
     | _STABILIZED
     | _POSITION_CONTROL
     | _S.MAV_SYS_STATUS_GEOFENCE
     | _S.MAV_SYS_STATUS_LOGGING
 )  # fmt: skip  (0x1331dc2f)
-SENSORS_ENABLED: Final = _SENSORS_BASE  # (0x1221802f)
+SENSORS_ENABLED = _SENSORS_BASE  # (0x1221802f)
 # 4.7 SITL reports LASER_POSITION healthy with or without a rangefinder
-SENSORS_HEALTH: Final = (
+SENSORS_HEALTH = (
     _SENSORS_BASE
     | _S.MAV_SYS_STATUS_GEOFENCE
     | _S.MAV_SYS_STATUS_LOGGING
     | _S.MAV_SYS_STATUS_SENSOR_LASER_POSITION
 )  # fmt: skip  (0x1331812f)
-RANGEFINDER_BIT: Final = _S.MAV_SYS_STATUS_SENSOR_LASER_POSITION  # present + enabled with one
+RANGEFINDER_BIT = _S.MAV_SYS_STATUS_SENSOR_LASER_POSITION  # present + enabled with one
 # healthy only once the position estimate is up (GPS fix, EKF) and the pre-arm checks pass
-NOT_UP_YET: Final = _S.MAV_SYS_STATUS_SENSOR_GPS | _S.MAV_SYS_STATUS_AHRS
-PREARM_BIT: Final = _S.MAV_SYS_STATUS_PREARM_CHECK
+NOT_UP_YET = _S.MAV_SYS_STATUS_SENSOR_GPS | _S.MAV_SYS_STATUS_AHRS
+PREARM_BIT = _S.MAV_SYS_STATUS_PREARM_CHECK
 # Rover modes whose attitude_stabilized() is false (ModeManual, ModeHold)
-_UNSTABILIZED_MODES: Final = frozenset({0, 4})
+_UNSTABILIZED_MODES = frozenset({0, 4})
 # Mode::is_autopilot_mode(): LOITER, FOLLOW, DOCK, CIRCLE, AUTO, RTL, SMART_RTL, GUIDED
-_AUTOPILOT_MODES: Final = frozenset({5, 6, 8, 9, 10, 11, 12, 15})
+_AUTOPILOT_MODES = frozenset({5, 6, 8, 9, 10, 11, 12, 15})
 
 # SERVOn_FUNCTION values of the drive outputs (ArduPilot SRV_Channel::Aux_servo_function_t)
-_THROTTLE_LEFT: Final = 73
-_THROTTLE_RIGHT: Final = 74
-_THROTTLE: Final = 70
-_STEERING: Final = 26
+_THROTTLE_LEFT = 73
+_THROTTLE_RIGHT = 74
+_THROTTLE = 70
+_STEERING = 26
 
-FLIGHT_SW_VERSION: Final = (4 << 24) | (7 << 16) | (0 << 8) | mav.FIRMWARE_VERSION_TYPE_DEV
-CAPABILITIES: Final = (
+FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | mav.FIRMWARE_VERSION_TYPE_DEV
+CAPABILITIES = (
     mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -101,21 +101,21 @@ CAPABILITIES: Final = (
 
 
 # the streamed messages, packed straight from their fields (sitl.link.Packer)
-HEARTBEAT: Final = Packer(mav.MAVLink_heartbeat_message)
-SYS_STATUS: Final = Packer(mav.MAVLink_sys_status_message)
-BATTERY_STATUS: Final = Packer(mav.MAVLink_battery_status_message)
-ATTITUDE: Final = Packer(mav.MAVLink_attitude_message)
-VFR_HUD: Final = Packer(mav.MAVLink_vfr_hud_message)
-GLOBAL_POSITION_INT: Final = Packer(mav.MAVLink_global_position_int_message)
-LOCAL_POSITION_NED: Final = Packer(mav.MAVLink_local_position_ned_message)
-EKF_STATUS_REPORT: Final = Packer(mav.MAVLink_ekf_status_report_message)
-DISTANCE_SENSOR: Final = Packer(mav.MAVLink_distance_sensor_message)
-RANGEFINDER: Final = Packer(mav.MAVLink_rangefinder_message)
-SERVO_OUTPUT_RAW: Final = Packer(mav.MAVLink_servo_output_raw_message)
-SYSTEM_TIME: Final = Packer(mav.MAVLink_system_time_message)
-AUTOPILOT_VERSION: Final = Packer(mav.MAVLink_autopilot_version_message)
-HOME_POSITION: Final = Packer(mav.MAVLink_home_position_message)
-NAMED_VALUE_FLOAT: Final = Packer(mav.MAVLink_named_value_float_message)
+HEARTBEAT = Packer(mav.MAVLink_heartbeat_message)
+SYS_STATUS = Packer(mav.MAVLink_sys_status_message)
+BATTERY_STATUS = Packer(mav.MAVLink_battery_status_message)
+ATTITUDE = Packer(mav.MAVLink_attitude_message)
+VFR_HUD = Packer(mav.MAVLink_vfr_hud_message)
+GLOBAL_POSITION_INT = Packer(mav.MAVLink_global_position_int_message)
+LOCAL_POSITION_NED = Packer(mav.MAVLink_local_position_ned_message)
+EKF_STATUS_REPORT = Packer(mav.MAVLink_ekf_status_report_message)
+DISTANCE_SENSOR = Packer(mav.MAVLink_distance_sensor_message)
+RANGEFINDER = Packer(mav.MAVLink_rangefinder_message)
+SERVO_OUTPUT_RAW = Packer(mav.MAVLink_servo_output_raw_message)
+SYSTEM_TIME = Packer(mav.MAVLink_system_time_message)
+AUTOPILOT_VERSION = Packer(mav.MAVLink_autopilot_version_message)
+HOME_POSITION = Packer(mav.MAVLink_home_position_message)
+NAMED_VALUE_FLOAT = Packer(mav.MAVLink_named_value_float_message)
 
 
 class Geo:

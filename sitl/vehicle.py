@@ -12,16 +12,15 @@ import bisect
 import itertools
 import math
 import random
-from typing import Final
 
 from sitl.config import BatterySection, HeadSection, RoverSection
 from sitl.environments import Terrain
 from sitl.world import World
 
 # CPython's math.radians / math.degrees factors (Modules/mathmodule.c: x * degToRad)
-_RAD_PER_DEG: Final = math.pi / 180.0
-_DEG_PER_RAD: Final = 180.0 / math.pi
-_TAU: Final = math.tau
+_RAD_PER_DEG = math.pi / 180.0
+_DEG_PER_RAD = 180.0 / math.pi
+_TAU = math.tau
 
 
 class RoverBody:
@@ -130,7 +129,7 @@ class Head:
         )
 
 
-_OCV_RESOLUTION: Final = 1e-5  # re-interpolate the OCV curve after this much charge (~0.02 mAh)
+_OCV_RESOLUTION = 1e-5  # re-interpolate the OCV curve after this much charge (~0.02 mAh)
 
 
 class Battery:

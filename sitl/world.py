@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Final
 
 
 @dataclass(frozen=True)
@@ -80,12 +79,12 @@ ContactLimits = tuple[
     list[tuple[float, float, float, float, float, float, float, float]],
     list[tuple[float, float, float, list[tuple[float, float]]]],
 ]
-_MAX_CONTACT_RADII: Final = 8  # distinct radii whose tables are kept (the rover uses two)
+_MAX_CONTACT_RADII = 8  # distinct radii whose tables are kept (the rover uses two)
 
-_EPS: Final = 1e-12
-_NEG_EPS: Final = -_EPS
+_EPS = 1e-12
+_NEG_EPS = -_EPS
 # far above the few ulps by which |den| can exceed a segment's length
-_REACH_SLACK: Final = 1.0 + 1e-9
+_REACH_SLACK = 1.0 + 1e-9
 
 
 class World:
