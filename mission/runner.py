@@ -157,6 +157,39 @@ def _overlay(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class VirtualVehicle:
+    """A fresh simulator on the virtual clock, the companion's link to it, and the
+    `run_mission` keyword arguments that run the companion on it as campaigns do."""
+
+    sim: VirtualSitl
+    link: VirtualLink
+    run_kwargs: dict[str, Any]  # stop_requested, wall_clock, connect_url
+
+
+def virtual_vehicle(
+    mission: Mission, sim_seed: int, sim_overrides: dict[str, Any] | None, time_limit_s: float
+) -> VirtualVehicle:
+    """The in-process world of a run (campaigns' and the gym env's alike, so that the same
+    seed and decisions give the same run in both): the simulator with RUNNER_SIM_CONFIG under
+    `sim_overrides`, a stop once its clock reaches `time_limit_s`, and its clock as the
+    companion's wall clock, so the heartbeat, link-loss and watchdog timers tick with the run
+    and a loaded machine cannot change what is sent (the same seed gives the same tlog)."""
+    sim = VirtualSitl(
+        mission, seed=int(sim_seed), config=_overlay(RUNNER_SIM_CONFIG, sim_overrides or {})
+    )
+    core = sim.sim  # read directly by the callbacks below, polled after every message
+    return VirtualVehicle(
+        sim,
+        VirtualLink(sim.connect()),
+        {
+            "stop_requested": lambda: core.time_s >= time_limit_s,
+            "wall_clock": functools.partial(getattr, core, "time_s"),
+            "connect_url": f"virtual:{mission.name}?seed={sim_seed}",
+        },
+    )
+
+
 def run_once(
     *,
     mission: str | Mission,
@@ -184,10 +217,8 @@ def run_once(
     time_limit = min(
         m.limits.max_time_s, float(settings.get("max_sim_time_s", m.limits.max_time_s))
     )
-    sim_config = _overlay(RUNNER_SIM_CONFIG, settings.get("sim") or {})
-    sim = VirtualSitl(m, seed=int(sim_seed), config=sim_config)
-    core = sim.sim  # read directly by the callbacks below, polled after every message
-    link = VirtualLink(sim.connect())
+    world = virtual_vehicle(m, sim_seed, settings.get("sim"), time_limit)
+    sim, link = world.sim, world.link
     low_battery = 0
 
     def count_low_battery(rec: UpdateRecord, obs: Observation) -> None:
@@ -203,14 +234,9 @@ def run_once(
                 config,
                 policy,
                 run_dir,
-                stop_requested=lambda: core.time_s >= time_limit,
                 on_update=count_low_battery,
-                connect_url=f"virtual:{m.name}?seed={sim_seed}",
                 record_extra={"mission": mission_ref(m)},
-                # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
-                # and watchdog timers then tick with the run, so a loaded machine cannot change
-                # what is sent (the tlog is the same bytes for the same seed) or end a run
-                wall_clock=functools.partial(getattr, core, "time_s"),  # no Python frame
+                **world.run_kwargs,
             )
     finally:
         link.close()

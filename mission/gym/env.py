@@ -10,7 +10,6 @@ string reaches: `humaq sitl`, ArduPilot Rover SITL, a real rover.
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Any, ClassVar, SupportsFloat
 
@@ -24,11 +23,11 @@ from companion.controller import HUNGER, INTERRUPTED, UPDATE_LIMIT, RunSummary
 from companion.humaq.config import HumaqConfig, load_humaq_config
 from companion.humaq.states import Percepts
 from companion.humaq.types import Observation
-from companion.link import Link, LinkError, VirtualLink
+from companion.link import Link, LinkError
 from mission.gym.bridge import CompanionRun, Decide, Ended, Learned
 from mission.gym.config import GymConfig, default_table, load_gym_config
 from mission.gym.spaces import ActionSet, SensorBounds, state_of, state_space
-from mission.runner import TIME_LIMIT, companion_config_for
+from mission.runner import TIME_LIMIT, companion_config_for, virtual_vehicle
 from sitl.missions import Mission, load_mission
 from sitl.virtual import VirtualSitl
 
@@ -236,19 +235,19 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
     def _start_run(self, seed: int) -> CompanionRun:
         config = self._companion_config(seed)
         if self.settings.in_process:
-            self._sim = sim = VirtualSitl(self.mission, seed=seed, config=self.settings.sim or None)
-            core = sim.sim  # polled after every message: bound once
-            limit = self.mission.limits.max_time_s
+            # the campaigns' own world: same simulator settings, time limit and clocks
+            world = virtual_vehicle(
+                self.mission, seed, self.settings.sim, self.mission.limits.max_time_s
+            )
+            self._sim = sim = world.sim
             return CompanionRun(
-                VirtualLink(sim.connect()),
+                world.link,
                 config,
                 self.humaq_config,
                 goal_reached=(lambda: sim.truth().goal_reached)
                 if self.settings.goal_by_truth
                 else None,
-                stop_requested=lambda: core.time_s >= limit,  # the campaigns' time limit
-                wall_clock=functools.partial(getattr, core, "time_s"),  # as mission.runner
-                connect_url=f"virtual:{self.mission.name}?seed={seed}",
+                **world.run_kwargs,
             )
         self._sim = None
         opener = link_opener(config, self.settings.link)

@@ -6,6 +6,8 @@ vehicle facade stepping every action, the core's states and rewards, the campaig
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import tempfile
 import warnings
 from pathlib import Path
@@ -256,28 +258,40 @@ def _flat(state: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix: state}
 
 
-# Known defect, open: on these methods an episode on the env no longer repeats the
-# campaign's run (updates differ from the first set). They are the methods whose runs are
-# long under today's defaults; the cause is not found yet.
-DIVERGING = {"humaq_paper", "monolithic", "wlearning"}
+class _SweepRecordingAgent(MethodAgent):
+    """A campaign method's agent that keeps, per episode, each sweep it decided on and the
+    action it chose (as updates.jsonl records them)."""
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.decided: list[list[tuple[dict[str, Any], int | None, int]]] = []
+
+    def begin_episode(self, index: int) -> None:
+        super().begin_episode(index)
+        self.decided.append([])
+
+    def act(self, observation: Any, info: dict[str, Any]) -> int:
+        decision = self.policy.decide(info["observation"])
+        sweep = json.loads(json.dumps(dataclasses.asdict(info["observation"].sweep)))
+        self.decided[-1].append((sweep, decision.sector, decision.speed_level))
+        return self.actions.index(decision)
 
 
-@pytest.mark.parametrize(
-    "method",
-    [
-        pytest.param(m, marks=pytest.mark.xfail(strict=True, reason="env diverges from campaign"))
-        if m in DIVERGING
-        else m
-        for m in sorted(METHODS)
-    ],
-)
+def _recorded_updates(run_dir: str) -> list[tuple[dict[str, Any], int | None, int]]:
+    lines = (Path(run_dir) / "updates.jsonl").read_text().splitlines()
+    updates = [json.loads(line) for line in lines]
+    return [(u["sweep"], u["decision"]["sector"], u["decision"]["speed_level"]) for u in updates]
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
 def test_method_agents_on_the_env_repeat_the_campaigns_runs(method):
-    """goal="light" (the companion's own stop, as campaigns): every campaign method makes the
-    same updates, time and ground-truth outcome per set and, for HuMAQ, the same final tables
-    as `run_trial`, bit for bit."""
+    """goal="light" (the companion's own stop, as campaigns): every campaign method decides on
+    the same sweeps (readings, heading, vehicle time) and chooses the same actions, update for
+    update, with the same time and ground-truth outcome per set and, for HuMAQ, the same final
+    tables as `run_trial`, bit for bit."""
     sets = 2
     env = _make(goal="light")
-    agent = MethodAgent.for_env(env, method, campaign_seed=0, trial=0)
+    agent = _SweepRecordingAgent.for_env(env, method, campaign_seed=0, trial=0)
     try:
         ours = [play_episode(env, agent, campaign_sim_seed(0, 0, s), s) for s in range(sets)]
     finally:
@@ -288,6 +302,11 @@ def test_method_agents_on_the_env_repeat_the_campaigns_runs(method):
                          runner_settings=default_settings()["runner"])  # fmt: skip
         theirs = run_trial(spec)
         final, _ = qtables.load_state(Path(theirs[-1].run_dir) / "qtables_final.npz")
+        recorded = [_recorded_updates(r.run_dir) for r in theirs]
+    for s, (mine_set, theirs_set) in enumerate(zip(agent.decided, recorded, strict=True)):
+        # the first update that differs (the counts are compared below)
+        for n, (on_env, in_run) in enumerate(zip(mine_set, theirs_set, strict=False), start=1):
+            assert on_env == in_run, f"set {s}, update {n}"
     assert [r.updates for r in ours] == [r.updates for r in theirs]
     assert [r.reached_goal for r in ours] == [r.reached_goal for r in theirs]
     assert [r.sim_time_s for r in ours] == [r.sim_time_s for r in theirs]
