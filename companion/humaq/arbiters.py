@@ -143,6 +143,10 @@ class Arbiter(ABC):
     ) -> Learned:
         """Update the tables for the step `arbitration` began and `step` closed."""
 
+    def end_run(self, agents: dict[str, Agent], ctx: Context) -> None:
+        """A run is over (the tables are saved next): the arbiter may learn from it whole."""
+        return None  # nothing by default
+
     def begin_run(self) -> None:
         """Forget per-run state (e.g. a pending Sarsa action)."""
         return None  # nothing by default
@@ -181,6 +185,21 @@ class _Wander:
     discount: float  # gamma ** (updates since the choice)
 
 
+@dataclass(frozen=True)
+class _GoalUpdate:
+    """One Watkins update of the goal agent, kept to be replayed at the end of the run."""
+
+    state: int
+    action: int
+    reward: float
+    next_state: int | None  # None: terminal
+    next_allowed: np.ndarray | None
+    discount: float
+
+    def args(self) -> tuple[int, int, float, int | None]:
+        return self.state, self.action, self.reward, self.next_state
+
+
 class PriorityArbiter(Arbiter):
     """The paper's Co-ordinator + Modifier (module docstring has the precise rules)."""
 
@@ -188,9 +207,21 @@ class PriorityArbiter(Arbiter):
 
     def __init__(self) -> None:
         self._wander: _Wander | None = None
+        self._episode: list[_GoalUpdate] = []  # this run's goal updates, for end-of-run replay
 
     def begin_run(self) -> None:
         self._wander = None
+        self._episode = []
+
+    def end_run(self, agents: dict[str, Agent], ctx: Context) -> None:
+        """Backward replay (`learning.replay_passes`): the run's goal updates again, newest
+        first, so the bonus at the lamp reaches the first turn of the path in this run."""
+        learning = ctx.config.learning
+        table = agents["goal"].table
+        for _ in range(learning.replay_passes):
+            for update in reversed(self._episode):
+                table.watkins(*update.args(), learning, update.next_allowed, update.discount)
+        self._episode = []
 
     def action_widths(self) -> dict[str, int]:
         return {"hunger": 2, "obstacle": N_SPEED_LEVELS, "goal": N_SECTORS}
@@ -401,14 +432,18 @@ class PriorityArbiter(Arbiter):
             return None
         self._wander = None
         next_state = None if terminal else goal.state(step.next_percepts)
-        return goal.table.watkins(
+        update = _GoalUpdate(
             open_.state,
             open_.action,
             open_.reward,
             next_state,
-            cfg.learning,
             self.open_sectors(step.next_percepts, cfg),
             open_.discount,
+        )
+        if cfg.learning.replay_passes:
+            self._episode.append(update)
+        return goal.table.watkins(
+            *update.args(), cfg.learning, update.next_allowed, update.discount
         )
 
 

@@ -60,6 +60,7 @@ class LearningConfig:
     beta_min: float = field(metadata=_rng(0.0, 1.0))
     init_low: float = field(metadata=_rng())
     init_high: float = field(metadata=_rng())
+    replay_passes: int = field(metadata=_rng(0))
     init_offset: InitOffsetConfig
     prior: PriorConfig
 

@@ -175,6 +175,7 @@ class HuMAQ:
     def end_run(self) -> None:
         """Count the run (exploration decays across runs); an open step is dropped."""
         if self._run_index is not None:
+            self.arbiter.end_run(self.agents, self._context())
             self.runs_completed += 1
         self._open = None
         self._run_index = None

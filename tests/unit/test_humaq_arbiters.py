@@ -1,5 +1,7 @@
 """The Co-ordinator/Modifier rules, the eq. 4 reward split and the alternative arbiters."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -266,3 +268,43 @@ def test_stored_tables_have_the_arbiters_widths():
         "obstacle": (250, 5),
         "goal": (1024, 8),
     }
+
+
+# --- backward episode replay -----------------------------------------------------------------
+
+
+def _three_steps_to_the_goal(passes):
+    """A run of three goal-agent updates, the last at the goal; returns the policy and the
+    (state, action) of each update, before end_run."""
+    cfg = load_humaq_config(
+        {**PAPER, **GREEDY, "learning": {"gamma": 0.6, "replay_passes": passes}}
+    )
+    p = policy(cfg)
+    lights = [(10, 50, 20, 90, 0, 0, 70, 5), (10, 60, 20, 120, 0, 0, 70, 5),
+              (10, 60, 20, 200, 0, 0, 70, 5), (10, 60, 20, 400, 0, 0, 70, 5)]  # fmt: skip
+    steps = []
+    for i, (now, nxt) in enumerate(itertools.pairwise(lights)):
+        decision = p.decide(obs(light=now))
+        record = p.learn(obs(light=nxt), reached_goal=i == 2)
+        (state, action, _, _) = record.q_changes["goal"][0]
+        steps.append((state, action))
+        assert decision.sector == action
+    return p, steps
+
+
+def test_replay_passes_zero_leaves_the_tables_as_the_run_left_them():
+    p, _ = _three_steps_to_the_goal(passes=0)
+    before = p.agents["goal"].table.values.copy()
+    p.end_run()
+    assert np.array_equal(p.agents["goal"].table.values, before)
+
+
+def test_backward_replay_carries_the_goal_bonus_to_the_first_update_of_the_run():
+    p, steps = _three_steps_to_the_goal(passes=1)
+    table = p.agents["goal"].table
+    first = steps[0]
+    value, visits = table.values[first], table.visits.copy()
+    p.end_run()
+    assert table.values[first] > value  # the +100 at the goal now reaches the first choice
+    for state, action in set(steps):  # each update applied once more
+        assert table.visits[state, action] == visits[state, action] + steps.count((state, action))
