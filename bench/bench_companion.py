@@ -36,7 +36,7 @@ from companion.controller import RunSummary, run_mission
 from companion.humaq.config import load_humaq_config
 from companion.humaq.learner import HuMAQ
 from companion.link import VirtualLink, open_link
-from mission.demo import DEFAULT_SPEEDUP, SitlProcess
+from mission.cli.demo import DEFAULT_SPEEDUP, SitlProcess
 from sitl.missions import load_mission
 from sitl.virtual import VirtualSitl
 

@@ -5,7 +5,7 @@ pymavlink — vehicle telemetry at the stream rates the companion requests, the 
 and the companion's own setpoints, servo commands and heartbeat — then reads it
 
   1. with `mavutil.mavlink_connection(tlog)` / `recv_msg()` (the baseline),
-  2. with `mission.tlog_reader.TlogReader` decoding every message,
+  2. with `mission.replay.tlog.TlogReader` decoding every message,
   3. with `TlogReader` decoding only the position messages (the others CRC-checked, not
      decoded: what a trajectory plot needs).
 
@@ -143,7 +143,7 @@ def time_pymavlink(path: Path) -> tuple[int, float]:
 
 
 def time_reader(path: Path, msg_ids: frozenset[int] | None) -> tuple[int, float]:
-    from mission.tlog_reader import TlogReader
+    from mission.replay.tlog import TlogReader
 
     t0 = time.perf_counter()
     reader = TlogReader(path, msg_ids=msg_ids)

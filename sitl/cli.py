@@ -24,7 +24,7 @@ DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Each option's default in its help, except where there is none to show (None, flags).
-    (companion.cli_common has the same for the other commands; sitl never imports it.)"""
+    (companion.cli has the same for the other commands; sitl never imports it.)"""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         if action.default is None or action.default is False:

@@ -13,14 +13,14 @@ import json
 import sys
 
 from companion.check import CheckReport, run_check
-from companion.cli import link_opener
-from companion.cli_common import (
+from companion.cli import (
     EXIT_BAD_INPUT,
     EXIT_CODES_HELP,
     EXIT_NO_VEHICLE,
     EXIT_OK,
     HelpFormatter,
 )
+from companion.cli.run import link_opener
 from companion.config import ConfigError, load_config
 from companion.link import LinkError
 

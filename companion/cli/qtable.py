@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.cli_common import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK, HelpFormatter
+from companion.cli import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK, HelpFormatter
 from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action
 from companion.humaq.learner import POLICY_SCHEMA
 from companion.humaq.qtables import QTableError, load_state, read_header

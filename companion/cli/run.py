@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.cli_common import (
+from companion.cli import (
     EXIT_BAD_INPUT,
     EXIT_CODES_HELP,
     EXIT_FAILED,

@@ -1,7 +1,7 @@
 """The `humaq` entry point: a thin dispatcher over each package's own command module.
 
 Each subcommand lives with the package that owns it and is imported only when used, so
-`humaq sitl` never loads the companion (beyond companion.cli_common, the shared exit codes)
+`humaq sitl` never loads the companion (beyond companion.cli, the shared exit codes)
 and `humaq companion` never loads the simulator.
 """
 
@@ -12,7 +12,7 @@ import os
 import sys
 from importlib import metadata
 
-from companion.cli_common import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK
+from companion.cli import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK
 
 DISTRIBUTION = "humaq-rover"  # pyproject.toml [project] name: where --version is read
 
@@ -20,13 +20,13 @@ DISTRIBUTION = "humaq-rover"  # pyproject.toml [project] name: where --version i
 # returns a process exit code.
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "sitl": ("sitl.cli", "main", "serve the simulated ArduPilot Rover over MAVLink"),
-    "companion": ("companion.cli", "main", "one HuMAQ run against a vehicle (real or SITL)"),
-    "qtable": ("companion.qtable_cli", "main", "inspect a Q-table file (show)"),
-    "demo": ("mission.demo", "main", "the main job: simulator + companion on the default"),
-    "mission": ("mission.missions_cli", "main", "list / show embedded missions"),
-    "campaign": ("mission.campaign_cli", "main", "gradual-learning campaigns and reports"),
-    "replay": ("mission.replay_cli", "main", "mission log replay and verification"),
-    "check": ("companion.check_cli", "main", "preflight of a vehicle before a mission"),
+    "companion": ("companion.cli.run", "main", "one HuMAQ run against a vehicle (real or SITL)"),
+    "qtable": ("companion.cli.qtable", "main", "inspect a Q-table file (show)"),
+    "demo": ("mission.cli.demo", "main", "the main job: simulator + companion on the default"),
+    "mission": ("mission.cli.missions", "main", "list / show embedded missions"),
+    "campaign": ("mission.cli.campaign", "main", "gradual-learning campaigns and reports"),
+    "replay": ("mission.cli.replay", "main", "mission log replay and verification"),
+    "check": ("companion.cli.check", "main", "preflight of a vehicle before a mission"),
 }
 
 

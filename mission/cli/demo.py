@@ -18,8 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-from companion import cli as companion_cli
-from companion.cli_common import EXIT_CODES_HELP, HelpFormatter
+from companion.cli import EXIT_CODES_HELP, HelpFormatter
+from companion.cli import run as companion_cli
 from companion.config import ConfigError, load_config, with_overrides
 from companion.humaq.config import DEFAULT_PRESET
 from mission.runner import mission_ref

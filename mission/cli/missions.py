@@ -13,7 +13,7 @@ import sys
 from dataclasses import asdict
 from typing import Any
 
-from companion.cli_common import EXIT_CODES_HELP, HelpFormatter
+from companion.cli import EXIT_CODES_HELP, HelpFormatter
 from sitl.missions import Mission, MissionError, list_missions, load_mission
 
 

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from companion.cli_common import (
+from companion.cli import (
     EXIT_BAD_INPUT,
     EXIT_CODES_HELP,
     EXIT_FAILED,
@@ -27,8 +27,8 @@ from companion.cli_common import (
 )
 from companion.humaq import describe_update
 from mission.replay import ReplayError, ReplayResult, replay_path
-from mission.replay_settings import ReplaySettingsError, load_settings
-from mission.replay_telemetry import summary_lines
+from mission.replay.settings import ReplaySettingsError, load_settings
+from mission.replay.telemetry import summary_lines
 
 if TYPE_CHECKING:
     from sitl.missions import Mission
@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--settings",
         type=Path,
         metavar="FILE",
-        help="replay settings TOML over mission/replay_defaults.toml",
+        help="replay settings TOML over mission/replay/defaults.toml",
     )
     p.add_argument(
         "--after",
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             rng_state=rng_state,
         )
         if args.plot is not None:
-            from mission.replay_plots import write_plots
+            from mission.replay.plots import write_plots
             from sitl.missions import MissionError
 
             try:

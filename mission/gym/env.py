@@ -18,7 +18,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from companion.cli import link_opener
+from companion.cli.run import link_opener
 from companion.config import CompanionConfig, with_overrides
 from companion.controller import HUNGER, INTERRUPTED, UPDATE_LIMIT, RunSummary
 from companion.humaq.config import HumaqConfig, load_humaq_config

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any, NamedTuple
 
 from companion.link import Identity, Link, LinkError, LinkLost, MAVLinkMessage
-from mission.replay_verify import NOT_COMPARED
+from mission.replay.verify import NOT_COMPARED
 
 
 class ReplayEnded(LinkLost):

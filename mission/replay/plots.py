@@ -15,8 +15,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Polygon, Rectangle
 
-from mission.replay import ReplayResult
-from mission.replay_settings import PlotSettings
+from mission.replay.run import ReplayResult
+from mission.replay.settings import PlotSettings
 
 if TYPE_CHECKING:
     from sitl.missions import Mission

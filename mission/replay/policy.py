@@ -16,8 +16,8 @@ import numpy as np
 from companion.config import CompanionConfig
 from companion.humaq import HuMAQ, HumaqConfigError, PolicyStateError, load_humaq_config
 from companion.humaq.types import Decision, Observation, UpdateRecord
-from mission.replay_inputs import ReplayError
-from mission.replay_link import ReplayLink
+from mission.replay.inputs import ReplayError
+from mission.replay.link import ReplayLink
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ have decided differently. It cannot re-drive the rover: the log holds only where
 decisions took it.
 
 A bare tlog (another tool's, or without configuration) still yields its telemetry and the
-head sweeps seen in it (`mission.replay_telemetry`).
+head sweeps seen in it (`mission.replay.telemetry`).
 """
 
 from __future__ import annotations
@@ -34,22 +34,21 @@ from companion.config import CompanionConfig, load_config
 from companion.controller import RunSummary, run_mission
 from companion.link import Identity
 from companion.record import POLICY_KIND_HUMAQ
-from mission import replay_telemetry
 from mission.gc_pause import gc_paused
-from mission.replay_inputs import ReplayError, RunInputs, resolve_inputs
-from mission.replay_link import ReplayLink
-from mission.replay_policy import RecordingPolicy, Step, build_policy
-from mission.replay_settings import ReplaySettings, load_settings
-from mission.replay_telemetry import Telemetry, TelemetryBuilder
-from mission.replay_verify import (
+from mission.replay.inputs import ReplayError, RunInputs, resolve_inputs
+from mission.replay.link import ReplayLink
+from mission.replay.policy import RecordingPolicy, Step, build_policy
+from mission.replay.settings import ReplaySettings, load_settings
+from mission.replay.telemetry import HeadSettings, Telemetry, TelemetryBuilder
+from mission.replay.tlog import Damage, TlogError, TlogReader
+from mission.replay.verify import (
     NOT_COMPARED,
     Mismatch,
     compare_commands,
     compare_tables,
     compare_updates,
 )
-from mission.replay_whatif import WhatIfDiff, what_if
-from mission.tlog_reader import Damage, TlogError, TlogReader
+from mission.replay.whatif import WhatIfDiff, what_if
 
 # What the telemetry-only report reads; everything else is validated but not decoded.
 TELEMETRY_MSG_IDS = frozenset(
@@ -322,9 +321,9 @@ class _LogTap:
             pass
 
 
-def _head(config: CompanionConfig | None) -> replay_telemetry.HeadSettings:
+def _head(config: CompanionConfig | None) -> HeadSettings:
     cfg = config or load_config()
-    return replay_telemetry.HeadSettings(
+    return HeadSettings(
         servo=cfg.head.servo,
         pwm_us=tuple(cfg.head.pwm_us),
         light_name=cfg.sensors.light.name,

@@ -1,4 +1,4 @@
-"""Settings of `humaq replay`, loaded from `replay_defaults.toml` (documented there).
+"""Settings of `humaq replay`, loaded from `defaults.toml` (documented there).
 
 Kept apart from the reader and the replay engine so both take plain typed values and a user
 can override any of them with a TOML file of the same shape.
@@ -12,7 +12,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-DEFAULTS_FILE = "replay_defaults.toml"
+DEFAULTS_FILE = "defaults.toml"
 
 
 class ReplaySettingsError(ValueError):
@@ -86,7 +86,7 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 def load_settings(path: Path | None = None) -> ReplaySettings:
     """The packaged defaults, with the tables of `path` (if given) laid over them."""
-    text = resources.files("mission").joinpath(DEFAULTS_FILE).read_text(encoding="utf-8")
+    text = resources.files("mission.replay").joinpath(DEFAULTS_FILE).read_text(encoding="utf-8")
     data = tomllib.loads(text)
     source = DEFAULTS_FILE
     if path is not None:

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.config import RangeConfig
 from companion.sensors import Rangefinder
-from mission.tlog_reader import TlogRecord
+from mission.replay.tlog import TlogRecord
 
 _MS_PER_S = 1000.0
 _MV_PER_V = 1000.0

@@ -31,7 +31,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.mavframe import FastDecoder
-from mission.replay_settings import ReaderSettings, load_settings
+from mission.replay.settings import ReaderSettings, load_settings
 
 TIMESTAMP_LEN = 8
 _TIMESTAMP = struct.Struct(">Q")

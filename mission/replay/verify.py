@@ -160,7 +160,7 @@ def compare_tables(
 def compare_updates(
     recorded: list[dict[str, Any]], steps: Sequence[Any], tolerance: float
 ) -> list[Mismatch]:
-    """The per-update log (updates.jsonl) against the replayed steps (`replay_policy.Step`):
+    """The per-update log (updates.jsonl) against the replayed steps (`policy.Step`):
     sweep, decision and rewards of each update."""
     out: list[Mismatch] = []
     if not recorded:

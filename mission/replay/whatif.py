@@ -15,8 +15,8 @@ from typing import Any
 
 from companion.config import ConfigError, with_overrides
 from companion.humaq.types import Decision
-from mission.replay_inputs import ReplayError, RunInputs, load_tables
-from mission.replay_policy import Step, build_policy
+from mission.replay.inputs import ReplayError, RunInputs, load_tables
+from mission.replay.policy import Step, build_policy
 
 
 @dataclass(frozen=True)

@@ -141,7 +141,7 @@ def test_resume_reuses_only_identical_finished_trials(tmp_path: Path) -> None:
 
 
 def test_preset_reaches_every_core_method_and_humaq_paper_keeps_its_own(tmp_path: Path) -> None:
-    from mission.campaign_cli import _parser, _plan
+    from mission.cli.campaign import _parser, _plan
 
     settings = default_settings()
     args = _parser(settings).parse_args(

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mission.missions_cli import main
+from mission.cli.missions import main
 from sitl.missions import list_missions
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -19,7 +19,7 @@ from companion.controller import run_mission
 from companion.humaq import HuMAQ, load_humaq_config, save_state
 from companion.link import VirtualLink
 from mission.replay import ReplayError, replay_path
-from mission.tlog_reader import TIMESTAMP_LEN, read_tlog
+from mission.replay.tlog import TIMESTAMP_LEN, read_tlog
 from sitl.missions import load_mission
 from sitl.virtual import VirtualSitl
 
@@ -335,7 +335,7 @@ def test_campaign_set_b_replays_on_its_own(tmp_path):
 
 def test_campaign_run_names_its_mission_for_the_plots(tmp_path):
     """`humaq replay --plot` draws the lamp and obstacles of the mission run.json names."""
-    from mission.replay_cli import _mission
+    from mission.cli.replay import _mission
 
     (run,) = _campaign_sets(tmp_path, 1)
     run_dir = Path(run.run_dir)

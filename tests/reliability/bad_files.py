@@ -65,7 +65,7 @@ def _policy() -> HuMAQ:
 
 def bad_files(workdir: Path) -> list[BadFile]:
     """Write and load every broken file; one BadFile per case."""
-    from companion import cli as companion_cli
+    from companion.cli import run as companion_cli
     from companion.config import load_config
     from companion.record import load_policy
     from sitl import cli as sitl_cli

@@ -303,7 +303,7 @@ class FuzzResult:
 
 def run_fuzz(n_frames: int = 100_000, seed: int = 0, wall_limit_s: float = 180.0) -> FuzzResult:
     """Feed `n_frames` fuzz frames through a socket into the companion's real path."""
-    from companion.cli import identity_of
+    from companion.cli.run import identity_of
     from companion.config import load_config, with_overrides
     from companion.head import Head, SensorTimeout
     from companion.humaq.config import load_humaq_config

@@ -493,7 +493,7 @@ def watchdog_stall(kind: str, workdir: Path, seed: int = 2) -> StallRun:
     """
     from unittest import mock
 
-    from companion.cli import link_opener
+    from companion.cli.run import link_opener
     from companion.config import load_config, with_overrides
     from companion.controller import run_mission
     from companion.record import RunRecord

@@ -7,7 +7,7 @@ import os
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.cli import identity_of
+from companion.cli.run import identity_of
 from companion.config import load_config, with_overrides
 from companion.link import open_link
 from companion.sensors import Sensors

@@ -249,7 +249,7 @@ def test_joint_arbiters_never_drive_into_zone_zero_nor_above_the_zone_cap(arbite
 
 
 def test_replay_rebuilds_a_run_recorded_before_presets_on_the_paper_preset():
-    from mission.replay_policy import _with_preset
+    from mission.replay.policy import _with_preset
 
     recorded = load_humaq_config({"preset": "paper"}).to_dict()
     old = {k: v for k, v in recorded.items() if k != "preset"}  # what such a run.json holds

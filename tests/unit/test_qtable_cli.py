@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from companion import qtable_cli
+from companion.cli import qtable as qtable_cli
 from companion.humaq.config import load_humaq_config
 from companion.humaq.learner import HuMAQ
 from companion.humaq.qtables import save_state

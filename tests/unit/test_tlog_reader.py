@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.tlog_reader import TIMESTAMP_LEN, TlogError, TlogReader, read_tlog
+from mission.replay.tlog import TIMESTAMP_LEN, TlogError, TlogReader, read_tlog
 
 T0_US = 1_765_000_000_000_000  # a wall-clock microsecond timestamp like the companion writes
 
