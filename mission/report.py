@@ -600,8 +600,8 @@ def _targets_section(checks: Sequence[TargetCheck]) -> list[str]:
 
 def _throughput_section(results: Sequence[RunResult], per_worker_target: float) -> list[str]:
     """How fast the runs went: each run's simulated time over the wall time its worker
-    spent on it. The rate depends on the machine, its load and the build (plain Python or
-    the compiled build, and the CPython): bench/bench_throughput.py compares those."""
+    spent on it. The rate depends on the machine and its load: bench/bench_throughput.py
+    measures it side by side with another tree."""
     lines = ["## Throughput", ""]
     groups: dict[tuple[str, str], list[RunResult]] = {}
     for r in results:
@@ -623,8 +623,8 @@ def _throughput_section(results: Sequence[RunResult], per_worker_target: float) 
     return [
         *lines,
         f"Each run's simulated time over its worker's wall time for it (target: "
-        f"{per_worker_target:g} per worker). The rate depends on the machine, its load and "
-        "the build: `bench/bench_throughput.py` compares builds side by side.",
+        f"{per_worker_target:g} per worker). The rate depends on the machine and its load: "
+        "`bench/bench_throughput.py` measures it side by side with another tree.",
         "",
         *_md_table(header, rows),
     ]
