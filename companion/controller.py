@@ -9,6 +9,7 @@ the vehicle is left stopped in HOLD if the companion still has it.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -40,6 +41,14 @@ from companion.vehicle import (
     heading_error_deg,
     wrap_deg,
 )
+
+log = logging.getLogger(__name__)
+# the vehicle's STATUSTEXT severity (MAV_SEVERITY: emergency, alert, critical, error, warning,
+# notice, info, debug) as a logging level
+STATUSTEXT_LEVELS = (
+    logging.CRITICAL, logging.CRITICAL, logging.CRITICAL, logging.ERROR,
+    logging.WARNING, logging.INFO, logging.INFO, logging.DEBUG,
+)  # fmt: skip
 
 # end reasons (run.json, --json, RunSummary.end_reason)
 GOAL = "goal"
@@ -101,7 +110,6 @@ class _Run:
         record: RunRecord | None,
         *,
         on_update: Callable[[UpdateRecord, Observation], None] | None,
-        on_event: Callable[[str], None] | None,
         stop_requested: Callable[[], bool],
         link_factory: Callable[[], Link] | None,
         qtables_path: Path | None,
@@ -112,7 +120,6 @@ class _Run:
         self.policy = policy
         self.record = record
         self.on_update = on_update
-        self.on_event = on_event or (lambda _text: None)
         self._stop_source = stop_requested
         self.link_factory = link_factory
         self.qtables_path = qtables_path
@@ -145,7 +152,9 @@ class _Run:
             self.config,
             self.sensors,
             wall_clock=self.wall_clock,
-            on_statustext=lambda sev, text: self.on_event(f"vehicle: {text}"),
+            on_statustext=lambda sev, text: log.log(
+                STATUSTEXT_LEVELS[min(max(sev, 0), 7)], "vehicle: %s", text
+            ),
         )
 
     # -- phases -----------------------------------------------------------------------------
@@ -153,16 +162,16 @@ class _Run:
     def start(self) -> None:
         v = self.vehicle
         v.connect()
-        self.on_event("connected: autopilot heartbeat received")
+        log.info("connected: autopilot heartbeat received")
         self._bring_up()
 
     def _bring_up(self) -> None:
         v = self.vehicle
         for problem in v.request_streams():
-            self.on_event(f"warning: {problem}")
+            log.warning("%s", problem)
         v.wait_ready()
         found = v.preflight()
-        self.on_event("preflight ok: " + ", ".join(f"{k}={v:g}" for k, v in found.items()))
+        log.info("preflight ok: %s", ", ".join(f"{k}={v:g}" for k, v in found.items()))
         # Park the head where the first sweep starts before taking control: a servo conflict
         # is refused before the rover is ours, and the first sweep needs no worst-case slew
         # from an unknown position.
@@ -171,7 +180,7 @@ class _Run:
         v.take_control()
         if self.control_time_s is None:
             self.control_time_s = v.time_s
-        self.on_event("in control: GUIDED, armed")
+        log.info("in control: GUIDED, armed")
 
     def observe(self) -> Observation:
         self._check_stop()
@@ -378,12 +387,12 @@ class _Run:
         for attempt in range(1, rc.attempts + 1):
             if self.stop_seen():
                 return False  # Ctrl-C also stops a local simulator: do not wait for it
-            self.on_event(f"link lost: reconnect attempt {attempt}/{rc.attempts} in {delay:g} s")
+            log.warning("link lost: reconnect attempt %d/%d in %g s", attempt, rc.attempts, delay)
             self.wall_sleep(delay)  # wall: the link is down, there is no vehicle time
             try:
                 link = self.link_factory()
             except LinkError as exc:
-                self.on_event(f"reconnect failed: {exc}")
+                log.warning("reconnect failed: %s", exc)
                 self._note_loss({"open_failed": True})
                 delay = min(delay * 2, rc.backoff_max_s)
                 continue
@@ -395,7 +404,7 @@ class _Run:
             try:
                 self.vehicle.connect()
             except (VehicleError, LinkError) as exc:  # LinkLost: the link dropped again
-                self.on_event(f"reconnect failed: {exc}")
+                log.warning("reconnect failed: %s", exc)
                 self.note_link_end(exc)
                 link.close()
                 delay = min(delay * 2, rc.backoff_max_s)
@@ -407,7 +416,7 @@ class _Run:
                 lambda: self.vehicle.mode is not None, self.config.command.confirm_timeout_s
             )
             for problem in v.request_streams():
-                self.on_event(f"warning: {problem}")
+                log.warning("%s", problem)
             v.wait_streams()
             if v.mode == GUIDED and v.armed:
                 v.in_control = True  # still GUIDED and armed: the vehicle was never taken
@@ -416,7 +425,7 @@ class _Run:
             if self.config.run.retake_guided:
                 self._bring_up()
                 return True
-            self.on_event(f"reconnected, but the vehicle is in mode {v.mode}: not taking it back")
+            log.warning("reconnected, but the vehicle is in mode %s: not taking it back", v.mode)
             return False
         return False
 
@@ -429,7 +438,6 @@ def run_mission(
     *,
     qtables_path: str | Path | None = None,
     on_update: Callable[[UpdateRecord, Observation], None] | None = None,
-    on_event: Callable[[str], None] | None = None,
     stop_requested: Callable[[], bool] | None = None,
     link_factory: Callable[[], Link] | None = None,
     connect_url: str = "",
@@ -481,7 +489,6 @@ def run_mission(
         policy,
         record,
         on_update=on_update,
-        on_event=on_event,
         stop_requested=stop_requested or (lambda: False),
         link_factory=link_factory,
         qtables_path=qpath,
@@ -508,7 +515,7 @@ def run_mission(
                 run.vehicle.release()
                 run.save_tables()
                 if run.reconnect():
-                    run.on_event("reconnected: resuming")
+                    log.info("reconnected: resuming")
                     continue
                 reason = INTERRUPTED if run.stop_seen() else LINK_LOST
                 detail = str(exc)

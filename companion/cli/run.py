@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import time
@@ -27,6 +28,7 @@ from companion.cli import (
     EXIT_OK,
     HelpFormatter,
 )
+from companion.cli.console import add_output_arguments, format_detail, format_update, setup_logging
 from companion.config import CompanionConfig, ConfigError, load_config, with_overrides
 from companion.controller import (
     CONNECT_FAILED,
@@ -39,7 +41,7 @@ from companion.controller import (
     run_mission,
 )
 from companion.humaq.config import HumaqConfigError, load_humaq_config, preset_names
-from companion.humaq.learner import HuMAQ, PolicyStateError, describe_update
+from companion.humaq.learner import HuMAQ, PolicyStateError
 from companion.humaq.qtables import QTableError
 from companion.humaq.types import Observation, UpdateRecord
 from companion.link import (
@@ -52,6 +54,8 @@ from companion.link import (
     open_link,
 )
 from companion.record import RunPathError, check_run_dir, check_table_path
+
+log = logging.getLogger(__name__)
 
 DEFAULT_QTABLES = "qtables.npz"
 DEFAULT_RUNS = "runs"
@@ -78,18 +82,10 @@ def link_opener(cfg: CompanionConfig, url: str) -> Callable[[], Link]:
     )
 
 
-def format_update(rec: UpdateRecord, obs: Observation) -> str:
-    """One readable line per update: the sweep the decision was made on (time, heading,
-    battery, light and range per sector), then the core's description of the states, the
-    agents' proposals, the Modifier's rules and the rewards the next sweep gave."""
-    s = obs.sweep
-    light = " ".join(f"{x:4.0f}" for x in s.light)
-    rng = " ".join(f"{x:3.0f}" for x in s.range_cm)
-    batt = "?" if obs.battery_v is None else f"{obs.battery_v:.2f}V"
-    return (
-        f"t={s.time_s:7.1f}s hdg={s.heading_deg:5.1f} batt={batt} light[{light}] "
-        f"range[{rng}] | {describe_update(rec)}"
-    )
+def _say(line: str) -> None:
+    """A line of the run's output, flushed at once: under systemd stdout is a pipe to the
+    journal, and an update line should be there when it happens."""
+    print(line, flush=True)
 
 
 def exit_code(summary: RunSummary) -> int:
@@ -129,7 +125,7 @@ def run_once(
     run_dir: Path,
     *,
     json_out: bool,
-    print_fn: Callable[[str], None] = print,
+    verbose: bool = False,
     record_extra: dict[str, Any] | None = None,
 ) -> int:
     """Build the link and the HuMAQ policy, run, print the summary; shared with `humaq demo`
@@ -153,7 +149,9 @@ def run_once(
         return EXIT_NO_VEHICLE
 
     def on_update(rec: UpdateRecord, obs: Observation) -> None:
-        print_fn(format_update(rec, obs))
+        _say(format_update(rec, obs))
+        if verbose:
+            _say(format_detail(rec, obs))
 
     try:
         with stop_on_signals() as stop:
@@ -164,7 +162,6 @@ def run_once(
                 run_dir,
                 qtables_path=qtables,
                 on_update=on_update,
-                on_event=lambda text: print_fn(f"-- {text}"),
                 stop_requested=stop,
                 link_factory=opener,
                 connect_url=url,
@@ -179,14 +176,14 @@ def run_once(
     finally:
         link.close()
     code = exit_code(summary)
-    print_fn(
+    _say(
         f"run ended: {summary.end_reason}{' (' + summary.detail + ')' if summary.detail else ''}; "
         f"goal {'reached' if summary.reached_goal else 'not reached'} after {summary.updates} "
         f"updates, {summary.sim_time_s:.1f} s vehicle time, {summary.wall_time_s:.1f} s wall; "
         f"run record: {summary.run_dir}"
     )
     if code != EXIT_OK and summary.detail:
-        print(f"humaq companion: {summary.end_reason}: {summary.detail}", file=sys.stderr)
+        log.error("%s: %s", summary.end_reason, summary.detail)
     if json_out:
         print(json.dumps(summary.to_json()), flush=True)
     return code
@@ -227,12 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, metavar="N", help="seed of all randomness")
     p.add_argument("--goal-threshold", type=float, metavar="X", help="light reading = goal")
     add_preset_argument(p)
+    add_output_arguments(p)
     p.add_argument("--json", action="store_true", help="last stdout line: JSON summary")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(args.log_level)
     overrides: dict[str, Any] = {}
     if args.max_updates is not None:
         overrides.setdefault("run", {})["max_updates"] = args.max_updates
@@ -252,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     url = args.connect or cfg.link.url
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir()
     qtables = Path(args.qtables) if args.qtables else None
-    return run_once(cfg, url, qtables, run_dir, json_out=args.json)
+    return run_once(cfg, url, qtables, run_dir, json_out=args.json, verbose=args.verbose)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from companion.cli import EXIT_CODES_HELP, HelpFormatter
 from companion.cli import run as companion_cli
+from companion.cli.console import add_output_arguments, setup_logging
 from companion.config import ConfigError, load_config, with_overrides
 from companion.humaq.config import DEFAULT_PRESET
 from mission.runner import mission_ref
@@ -99,11 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-updates", type=int, help="override the mission's update limit")
     p.add_argument("--json", action="store_true", help="last stdout line: JSON summary")
     companion_cli.add_preset_argument(p)
+    add_output_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(args.log_level)
     if args.speedup <= 0:
         print(f"humaq demo: --speedup must be > 0, got {args.speedup}", file=sys.stderr)
         return companion_cli.EXIT_BAD_INPUT
@@ -141,8 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         print(f"humaq demo: simulator listening on {sitl.url}", flush=True)
         return companion_cli.run_once(
-            cfg, sitl.url, qtables, run_dir, json_out=args.json,
-            print_fn=lambda line: print(line, flush=True),
+            cfg, sitl.url, qtables, run_dir, json_out=args.json, verbose=args.verbose,
             record_extra={"mission": mission_ref(mission)},
         )  # fmt: skip
     finally:

@@ -25,7 +25,7 @@ from companion.cli import (
     EXIT_OK,
     HelpFormatter,
 )
-from companion.humaq import describe_update
+from companion.cli.console import format_detail, format_update
 from mission.replay import ReplayError, ReplayResult, replay_path
 from mission.replay.settings import ReplaySettingsError, load_settings
 from mission.replay.telemetry import summary_lines
@@ -85,10 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="last stdout line: a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no per-update lines")
+    p.add_argument(
+        "-v", "--verbose", action="store_true", help="per update also the sweep and decision"
+    )
     return p
 
 
-def report_lines(result: ReplayResult, *, per_update: bool, max_mismatches: int) -> list[str]:
+def report_lines(
+    result: ReplayResult, *, per_update: bool, verbose: bool, max_mismatches: int
+) -> list[str]:
     """The readable report."""
     lines = [f"replay of {result.source} ({result.mode})"]
     lines += [f"  {line}" for line in summary_lines(result.telemetry)]
@@ -97,14 +102,9 @@ def report_lines(result: ReplayResult, *, per_update: bool, max_mismatches: int)
         lines += [f"    at offset {d.offset}: {d.length} bytes ({d.reason})" for d in result.damage]
     if per_update:
         for step in result.steps:
-            sw = step.obs.sweep
-            lines.append(
-                f"  sweep t={sw.time_s:.2f}s heading {sw.heading_deg:.0f} deg: light "
-                + " ".join(f"{v:.0f}" for v in sw.light)
-                + " | range cm "
-                + " ".join(f"{v:.0f}" for v in sw.range_cm)
-            )
-            lines.append(f"  {describe_update(step.record)}")
+            lines.append(f"  {format_update(step.record, step.obs)}")
+            if verbose:
+                lines.append(f"  {format_detail(step.record, step.obs)}")
     if result.summary is not None:
         s = result.summary
         lines.append(
@@ -180,7 +180,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"humaq replay: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for line in report_lines(
-        result, per_update=not args.quiet, max_mismatches=settings.verify.report_max_mismatches
+        result,
+        per_update=not args.quiet,
+        verbose=args.verbose,
+        max_mismatches=settings.verify.report_max_mismatches,
     ):
         print(line)
     if args.json:

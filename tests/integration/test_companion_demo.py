@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+UPDATE_LINE = re.compile(r"#\d+ t=\d+\.\ds hdg \d+° ")  # the short per-update line
 
 
 def demo(tmp: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -24,7 +27,7 @@ def test_demo_runs_and_a_second_demo_continues_learning(tmp_path):
     assert summary["end_reason"] in ("update_limit", "goal")
     assert summary["updates"] >= 1
     assert "(fresh)" in lines[0]
-    assert sum(1 for line in lines if "| #" in line) == summary["updates"]  # one line each
+    assert sum(1 for line in lines if UPDATE_LINE.match(line)) == summary["updates"]  # one each
     assert any(line.startswith("run ended:") and "run record:" in line for line in lines)
     assert Path(summary["run_dir"], "mavlink.tlog").stat().st_size > 0
     run_json = json.loads(Path(summary["run_dir"], "run.json").read_text())

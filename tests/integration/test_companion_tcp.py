@@ -232,3 +232,30 @@ def test_signed_link_runs_and_unsigned_companion_is_told_why(sitl_server, tmp_pa
     code, summary, err = run_companion(server.url, tmp_path, "unsigned", "--max-updates", "2")
     assert code == 3
     assert "MAVLink2-signed" in err and "[link.signing]" in err
+
+
+def test_events_are_log_records_and_updates_short_lines(sitl_server, tmp_path):
+    """Events go to stderr as log records (a syslog priority prefix when stderr is the
+    journal, as systemd says with JOURNAL_STREAM), one short line per update to stdout."""
+    server = sitl_server(mission="indoor", speedup=float(SPEEDUP), seed=1)
+    err_path = tmp_path / "stderr.txt"
+    with err_path.open("w") as err:
+        st = os.fstat(err.fileno())
+        proc = subprocess.run(
+            companion_cmd(server.url, tmp_path, "journal", "--max-updates", "2"),
+            stdout=subprocess.PIPE, stderr=err, text=True, timeout=RUN_TIMEOUT_S,
+            env={**os.environ, "JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}"},
+        )  # fmt: skip
+    assert proc.returncode == 0, err_path.read_text()
+    events = err_path.read_text().splitlines()
+    assert "<6>in control: GUIDED, armed" in events, events
+    updates = [line for line in proc.stdout.splitlines() if line.startswith("#")]
+    assert [line.split()[0] for line in updates] == ["#1", "#2"]
+    assert all(" -> " in line and len(line) < 160 for line in updates), updates
+
+    # in a terminal: time and level; --log-level warning hides the info records
+    code, summary, err = run_companion(
+        server.url, tmp_path, "quiet", "--max-updates", "1", "--log-level", "warning"
+    )
+    assert code == 0 and summary["updates"] == 1, err
+    assert "in control" not in err

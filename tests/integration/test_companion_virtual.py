@@ -77,7 +77,7 @@ def test_indoor_goal_in_process_and_tables_saved(tmp_path):
     assert max(summary.sweep_s[1:]) <= 1.5
 
 
-def test_link_loss_saves_then_reconnects_and_resumes(tmp_path):
+def test_link_loss_saves_then_reconnects_and_resumes(tmp_path, caplog):
     cfg = config(run={"max_updates": 8}, link={"reconnect": {"backoff_initial_s": 0.01}})
     sim = VirtualSitl("indoor", seed=1)
     links = []
@@ -88,7 +88,6 @@ def test_link_loss_saves_then_reconnects_and_resumes(tmp_path):
         return link
 
     first = VirtualLink(sim.connect())
-    events: list[str] = []
     losses = {"n": 0}
 
     def on_update(rec, obs):
@@ -96,9 +95,12 @@ def test_link_loss_saves_then_reconnects_and_resumes(tmp_path):
             losses["n"] += 1
             first._transport.close()  # the link dies mid-run
 
-    summary = run_mission(first, cfg, policy(cfg), tmp_path / "r", on_update=on_update,
-                          on_event=events.append, link_factory=reopen)  # fmt: skip
-    assert any("reconnected: resuming" in e for e in events), events
+    with caplog.at_level("INFO", logger="companion"):
+        summary = run_mission(first, cfg, policy(cfg), tmp_path / "r", on_update=on_update,
+                              link_factory=reopen)  # fmt: skip
+    events = [(r.levelname, r.getMessage()) for r in caplog.records]
+    assert ("INFO", "reconnected: resuming") in events, events
+    assert any(level == "WARNING" and text.startswith("link lost:") for level, text in events)
     assert summary.end_reason == UPDATE_LIMIT and summary.updates == 8
     assert links, "no reconnect happened"
 

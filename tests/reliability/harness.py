@@ -17,6 +17,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import selectors
 import signal
 import socket
@@ -38,6 +39,7 @@ from sitl.simulator import Simulator
 
 REPO = Path(__file__).resolve().parents[2]
 COMPANION_COMPID = 191
+UPDATE_LINE = re.compile(r"#\d+ t=")  # the companion's per-update line on stdout
 MOVING_MPS = 0.05  # faster than this is "moving"
 GUIDED_TIMEOUT_S = 3.0  # ArduPilot Rover's GUIDED setpoint timeout (DESIGN §3)
 SETPOINT_IDS = {
@@ -439,7 +441,7 @@ class Companion:
 
     def update_lines(self) -> int:
         """Updates the companion has reported on stdout so far (one line per update)."""
-        return sum(1 for line in self._lines if line.startswith("t="))
+        return sum(1 for line in self._lines if UPDATE_LINE.match(line))
 
     def wait_for(self, predicate: Callable[[], bool], wall_limit_s: float) -> bool:
         deadline = time.monotonic() + wall_limit_s

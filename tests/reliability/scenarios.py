@@ -190,10 +190,10 @@ def run_link_fault(fault: str, workdir: Path, seed: int = 1) -> FaultRun:
             problems=problems,
             expected_end=s.get("end_reason") == spec["end"],
             bad_frames=int(s.get("link", {}).get("bad_frames", 0)),
-            reconnects=result.stdout.count("reconnected: resuming"),
+            reconnects=result.stderr.count("reconnected: resuming"),
             moving_at_cut=moving,
             detail=s.get("detail", ""),
-            backoff_s=[float(x) for x in BACKOFF.findall(result.stdout)],
+            backoff_s=[float(x) for x in BACKOFF.findall(result.stderr)],
         )
     finally:
         if comp is not None:
