@@ -92,14 +92,14 @@ def bench_virtual(mission: str, updates: int) -> None:
     cfg = make_config(mission, updates, virtual=True)
     sim = VirtualSitl(mission, seed=1)
     sim_wall = [0.0]
-    step = sim.step
+    step = sim.sim.step  # the simulator's tick, however the virtual clock reaches it
 
     def timed_step() -> None:
         t = time.perf_counter()
         step()
         sim_wall[0] += time.perf_counter() - t
 
-    sim.step = timed_step  # type: ignore[method-assign]
+    sim.sim.step = timed_step  # type: ignore[method-assign]
     summary = run_mission(VirtualLink(sim.connect()), cfg, policy_for(cfg))
     report(f"in process, virtual clock ({mission})", summary)
     total = summary.wall_time_s

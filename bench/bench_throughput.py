@@ -45,8 +45,8 @@ def one_run(mission: str, seed: int) -> tuple[float, float, int]:
 
 
 def _rate_in(tree: str | None, mission: str, seed: int) -> float:
-    """sim-s per wall-s of one run (after a warm-up run) in a fresh process importing the
-    project from `tree` (None: this interpreter's install)."""
+    """sim-s per wall-s (median of three runs after a warm-up run) in a fresh process
+    importing the project from `tree` (None: this interpreter's install)."""
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = tree
@@ -126,10 +126,10 @@ def main() -> None:
     )  # fmt: skip
     p.add_argument("--one-rate", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.one_rate:  # a subprocess of trees(): a warm-up run, then the measured one
+    if args.one_rate:  # a subprocess of trees(): a warm-up run, then the median of three
         one_run(args.mission, args.seed)
-        sim_s, wall, _ = one_run(args.mission, args.seed)
-        print(sim_s / wall)
+        runs = [one_run(args.mission, args.seed) for _ in range(3)]
+        print(statistics.median(sim_s / wall for sim_s, wall, _ in runs))
         return
     print(f"== CPython {platform.python_version()} ({sys.executable}); "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")  # fmt: skip
