@@ -261,15 +261,16 @@ def replay_path(
     return result
 
 
-# The replayed Vehicle's wall clock: it never moves (float() is 0.0, and a C call: the Vehicle
-# reads its wall clock twice per message). Wall time only drives the heartbeat rate, the
-# link-loss timer and the stall watchdog, none of which the recorded decisions depend on; a
-# replay paused on a loaded machine must not trip the watchdog.
-_still_clock: Callable[[], float] = float
+def _still_clock() -> float:
+    """The replayed Vehicle's wall clock, which never moves. Wall time only drives the
+    heartbeat rate, the link-loss timer and the stall watchdog, none of which the recorded
+    decisions depend on; a replay paused on a loaded machine must not trip the watchdog."""
+    return 0.0
 
-# No stop request (bool() is False, and a C call: the controller polls it at every message of
-# its waits).
-_never: Callable[[], bool] = bool
+
+def _never() -> bool:
+    """No stop request."""
+    return False
 
 
 def _no_sleep(_seconds: float) -> None:

@@ -132,24 +132,8 @@ class _SweepBuilder:
             self._emit()
 
 
-# kinds of the sample events kept in log order (TelemetryBuilder._events)
-_LIGHT, _RANGE, _SERVO = 0, 1, 2
-
-
-class _DistanceReading:
-    """The DISTANCE_SENSOR fields the companion's Rangefinder reads, from a kept event."""
-
-    __slots__ = ("current_distance", "id", "max_distance", "time_boot_ms")
-
-
 class TelemetryBuilder:
-    """Collects `Telemetry` one record at a time, so replay reads the log in one pass.
-
-    The two streams that make up most of a log (the 20 Hz LIGHT and DISTANCE_SENSOR) and the
-    head commands are only kept as raw events in log order while reading; `finish()` turns
-    them into the light and range series and the sweeps in one loop. Replay feeds every
-    record through `feed` while the controller waits, so the less it does the faster the
-    pass."""
+    """Collects `Telemetry` one record at a time, so replay reads the log in one pass."""
 
     def __init__(
         self, head: HeadSettings, companion: tuple[int, int], autopilot: tuple[int, int] = (1, 1)
@@ -162,9 +146,11 @@ class TelemetryBuilder:
         self._origin: tuple[float, float] | None = None
         self._have_local = False
         self._last_mode: tuple[str, bool] | None = None
-        # (kind, vehicle time s, fields...) of light, range and head-servo events, in order
-        self._events: list[tuple[Any, ...]] = []
+        self._sweeps = _SweepBuilder(head)
+        self._rangefinder = Rangefinder(head.rangefinder)  # the companion's own reading
         self._incoming = {
+            "NAMED_VALUE_FLOAT": self._named_value,
+            "DISTANCE_SENSOR": self._distance,
             "LOCAL_POSITION_NED": self._local_position,
             "GLOBAL_POSITION_INT": self._global_position,
             "HEARTBEAT": self._heartbeat,
@@ -173,49 +159,31 @@ class TelemetryBuilder:
             "STATUSTEXT": self._statustext,
         }
 
-    def add(self, rec: TlogRecord) -> None:
-        """Take one record: autopilot messages are incoming, the companion's outgoing."""
-        for _ in self.feed((rec,)):
-            pass
-
     def feed(
         self, records: Iterable[TlogRecord], keep: Callable[[Any], None] | None = None
     ) -> Iterator[Any]:
         """Take every record of `records` and yield the autopilot's messages as they come
         (replay hands them on to the controller); `keep` gets each message the companion sent.
 
-        One loop with everything per record inline: replay runs it for every record of the
-        log. A record from both ids (the companion configured as the autopilot) counts as
-        the companion's here and is still yielded, as replay's controller would get it."""
+        A record from both ids (the companion configured as the autopilot) counts as the
+        companion's here and is still yielded, as replay's controller would get it."""
         tel = self.tel
-        companion, autopilot = self.companion, self.autopilot
-        both = companion == autopilot
-        add_outgoing = self.add_outgoing
-        event = self._events.append
-        handlers = self._incoming
+        both = self.companion == self.autopilot
         for rec in records:
-            source = rec.source
             msg = rec.message
-            if source == autopilot and not both:
+            if rec.source == self.autopilot and not both:
                 tel.incoming += 1
                 boot_ms = getattr(msg, "time_boot_ms", None)
                 if boot_ms is not None:
                     self._t = boot_ms / _MS_PER_S
                     if tel.first_time_s is None:
                         tel.first_time_s = self._t
-                mtype = msg.get_type()
-                if mtype == "NAMED_VALUE_FLOAT":
-                    event((_LIGHT, self._t, msg.name, msg.value))
-                elif mtype == "DISTANCE_SENSOR":
-                    distance, max_distance = msg.current_distance, msg.max_distance
-                    event((_RANGE, self._t, msg.id, distance, max_distance, boot_ms))
-                else:
-                    handler = handlers.get(mtype)
-                    if handler is not None:
-                        handler(msg)
+                handler = self._incoming.get(msg.get_type())
+                if handler is not None:
+                    handler(msg)
                 yield msg
-            elif source == companion:
-                add_outgoing(msg)
+            elif rec.source == self.companion:
+                self.add_outgoing(msg)
                 if both:
                     yield msg
                 elif keep is not None:
@@ -231,46 +199,33 @@ class TelemetryBuilder:
         if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
             if int(msg.param1) == self.head.servo:
                 tel.servo_commands.append((self._t, int(msg.param2)))
-                self._events.append((_SERVO, self._t, msg.param2))
+                self._sweeps.command(msg.param2)
         elif mtype in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
             tel.setpoints.append((self._t, mtype))
 
     def finish(self) -> Telemetry:
-        """The telemetry of everything added: light, range and sweeps from the kept events."""
+        """The telemetry of everything fed, with the last sweep if it was complete."""
         tel = self.tel
         if tel.first_time_s is not None:
             tel.last_time_s = self._t
-        sweeps = _SweepBuilder(self.head)
-        rangefinder = Rangefinder(self.head.rangefinder)  # the companion's own reading
-        reading = _DistanceReading()
-        is_light: dict[Any, bool] = {}  # NAMED_VALUE_FLOAT name -> whether it is the light
-        for event in self._events:
-            kind, t = event[0], event[1]
-            if kind == _LIGHT:
-                name = event[2]
-                light = is_light.get(name)
-                if light is None:
-                    text = name.decode() if isinstance(name, bytes) else name
-                    light = is_light[name] = text.rstrip("\x00") == self.head.light_name
-                if light:
-                    value = float(event[3])
-                    tel.light.append((t, value))
-                    sweeps.light(t, value)
-            elif kind == _RANGE:
-                _, _, reading.id, reading.current_distance, reading.max_distance, ms = event
-                reading.time_boot_ms = ms
-                before = rangefinder.latest
-                rangefinder.on_distance_sensor(reading)
-                sample = rangefinder.latest
-                if sample is not None and sample is not before:
-                    tel.range_cm.append((t, sample.value))
-                    sweeps.range(t, sample.value)
-            else:
-                sweeps.command(event[2])
-        self._events = []
-        sweeps.finish()
-        tel.sweeps.extend(sweeps.sweeps)
+        self._sweeps.finish()
+        tel.sweeps.extend(self._sweeps.sweeps)
         return tel
+
+    def _named_value(self, msg: Any) -> None:
+        name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
+        if name.rstrip("\x00") == self.head.light_name:
+            value = float(msg.value)
+            self.tel.light.append((self._t, value))
+            self._sweeps.light(self._t, value)
+
+    def _distance(self, msg: Any) -> None:
+        before = self._rangefinder.latest
+        self._rangefinder.on_distance_sensor(msg)
+        sample = self._rangefinder.latest
+        if sample is not None and sample is not before:
+            self.tel.range_cm.append((self._t, sample.value))
+            self._sweeps.range(self._t, sample.value)
 
     def _local_position(self, msg: Any) -> None:
         tel = self.tel
@@ -309,19 +264,6 @@ class TelemetryBuilder:
     def _statustext(self, msg: Any) -> None:
         text = msg.text.decode() if isinstance(msg.text, bytes) else msg.text
         self.tel.statustext.append((self._t, text.rstrip("\x00")))
-
-
-def extract(
-    records: Iterable[TlogRecord],
-    head: HeadSettings,
-    companion: tuple[int, int],
-    autopilot: tuple[int, int] = (1, 1),
-) -> Telemetry:
-    """Telemetry of a whole log (see TelemetryBuilder)."""
-    builder = TelemetryBuilder(head, companion, autopilot)
-    for _ in builder.feed(records):
-        pass
-    return builder.finish()
 
 
 def summary_lines(tel: Telemetry) -> list[str]:
