@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 from companion.link import Identity, Link, LinkError, LinkLost, MAVLinkMessage
 from mission.replay.verify import NOT_COMPARED
@@ -20,13 +20,6 @@ from mission.replay.verify import NOT_COMPARED
 
 class ReplayEnded(LinkLost):
     """Every recorded incoming message has been delivered."""
-
-
-class SentMessage(NamedTuple):
-    """One message the replayed controller sent (a tuple: one is made per send)."""
-
-    msg: MAVLinkMessage
-    after_incoming: int  # how many recorded incoming messages had been delivered before it
 
 
 class ReplayLink(Link):
@@ -47,11 +40,10 @@ class ReplayLink(Link):
         super().__init__(identity)
         self._incoming = iter(incoming)
         self.delivered = 0  # position in the log (messages handed out or skipped)
-        self.sent: list[SentMessage] = []
+        self.sent: list[MAVLinkMessage] = []  # what the replayed controller sent, in order
         self.commands_sent = 0  # sent messages other than the (wall-clock) HEARTBEAT
         self._losses = deque(link_losses)
         self._down = False
-        self.reopened = 0
         # `delivered` from which _check_loss has something to do (0 while the link is down,
         # the next recorded loss's position, or never): recv and send test only this
         self._check_at = math.inf
@@ -100,7 +92,7 @@ class ReplayLink(Link):
         if self.delivered >= self._check_at:
             self._check_loss(on_send=True)
         super().send(msg)
-        self.sent.append(SentMessage(msg, self.delivered))
+        self.sent.append(msg)
         if msg.get_type() not in NOT_COMPARED:
             self.commands_sent += 1
 
@@ -128,10 +120,5 @@ class ReplayLink(Link):
         self._down = False
         self._next_check()
         self._closed = False
-        self.reopened += 1
         return self
 
-
-def reopen_refused(*_args: Any, **_kwargs: Any) -> Link:
-    """A link factory for replay: a recorded vehicle cannot be reconnected to."""
-    raise ReplayEnded("replay: the recorded vehicle cannot be reconnected")

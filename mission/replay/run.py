@@ -342,7 +342,7 @@ def _verify(
 ) -> None:
     vs = settings.verify
     recorded = [m for m in outgoing if m.get_type() not in NOT_COMPARED]
-    replayed = [s.msg for s in link.sent if s.msg.get_type() not in NOT_COMPARED]
+    replayed = [m for m in link.sent if m.get_type() not in NOT_COMPARED]
     bounds = [s.sends_before for s in result.steps]
     update_of = [bisect.bisect_right(bounds, i) for i in range(len(replayed))]
     result.commands_compared = min(len(recorded), len(replayed))
