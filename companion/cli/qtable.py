@@ -21,7 +21,12 @@ from companion.cli import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK, HelpFormatte
 from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action
 from companion.humaq.learner import POLICY_SCHEMA
 from companion.humaq.qtables import QTableError, load_state, read_header
-from companion.humaq.states import decode_goal_state, decode_obstacle_state
+from companion.humaq.states import (
+    N_GOAL_STATES,
+    decode_goal_state,
+    decode_obstacle_state,
+    split_goal_state,
+)
 from companion.humaq.tablediff import table_changes
 from companion.tablefile import check_table_archive, read_only_message
 
@@ -37,6 +42,7 @@ ACTION_LABELS = {
     "hunger": ["continue", "shutdown"],
 }
 JOINT_BEST_SHOWN = 3  # joint-action tables (41 columns) list the best few actions per state
+PERCEPTS_WIDTH = 16  # the percepts column, wider only when a row needs it
 
 
 class CliError(Exception):
@@ -154,7 +160,7 @@ def show_json(
             "rows": [
                 {
                     "state": int(x),
-                    "percepts": _percepts(name, int(x)),
+                    "percepts": _percepts(name, int(x), q.shape[0]),
                     "visits": int(visits[x].sum()),
                     "q": [float(v) for v in q[x]],
                     "greedy": int(np.argmax(q[x])),
@@ -177,20 +183,27 @@ def show_json(
 def show(
     path: str, agents: list[str] | None = None, top: int = 20, against: str | None = None
 ) -> str:
-    """The text `humaq qtable show` prints."""
-    state, header, changes = _loaded(path, against)
-    lines = _summary(path, state, header)
-    for name in agents or AGENTS:
-        entry = state["agents"][name]
-        q, visits = np.asarray(entry["q"]), np.asarray(entry["visits"])
-        lines += ["", _agent_heading(name, q, visits)]
-        if changes is not None:
-            c = changes[name]
+    """The text `humaq qtable show` prints: `show_json`'s content as tables."""
+    data = show_json(path, agents=agents, top=top, against=against)
+    meta = ", ".join(f"{k}={v}" for k, v in sorted(data["meta"].items())) or "none"
+    lines = [
+        f"{path}: {data['format']} v{data['version']}, arbiter {data['arbiter']}",
+        f"runs completed {data['runs_completed']}, updates {data['updates_total']}; meta: {meta}",
+    ]
+    for name, agent in data["agents"].items():
+        lines += [
+            "",
+            f"{AGENT_TITLES[name]}: {agent['states']} states x {agent['actions']} actions; "
+            f"{agent['states_visited']} states visited, {agent['entries_updated']} entries "
+            f"updated, {agent['updates']} updates",
+        ]
+        if "against" in agent:
+            c = agent["against"]
             lines.append(
-                f"  vs {against}: value increased {c.increased}, decreased {c.decreased}, "
-                f"total change {c.total_changed}"
+                f"  vs {against}: value increased {c['increased']}, decreased "
+                f"{c['decreased']}, total change {c['total_changed']}"
             )
-        lines += _table(name, q, visits, top)
+        lines += _table(name, agent)
     return "\n".join(lines)
 
 
@@ -203,29 +216,12 @@ def _check_policy(state: dict[str, Any], path: str) -> None:
         raise CliError(f"{path}: expected tables for {list(AGENTS)}, missing {missing}")
 
 
-def _summary(path: str, state: dict[str, Any], header: dict[str, Any]) -> list[str]:
-    meta = header.get("meta") or {}
-    meta_text = ", ".join(f"{k}={v}" for k, v in sorted(meta.items())) or "none"
-    return [
-        f"{path}: {header['format']} v{header['version']}, arbiter {state.get('arbiter')}",
-        f"runs completed {state.get('runs_completed')}, updates {state.get('updates_total')}; "
-        f"meta: {meta_text}",
-    ]
-
-
-def _agent_heading(name: str, q: np.ndarray, visits: np.ndarray) -> str:
-    states_seen = int((visits.sum(axis=1) > 0).sum())
-    return (
-        f"{AGENT_TITLES[name]}: {q.shape[0]} states x {q.shape[1]} actions; "
-        f"{states_seen} states visited, {int((visits > 0).sum())} entries updated, "
-        f"{int(visits.sum())} updates"
-    )
-
-
-def _percepts(name: str, state: int) -> str:
+def _percepts(name: str, state: int, n_states: int) -> str:
     if name == "goal":
-        b1, b2, b3, rep = decode_goal_state(state)
-        return f"b={b1} {b2} {b3} rep={rep}"
+        clearance, base = split_goal_state(state)
+        b1, b2, b3, rep = decode_goal_state(base)
+        text = f"b={b1} {b2} {b3} rep={rep}"
+        return text if n_states <= N_GOAL_STATES else f"{text} c={clearance}"
     if name == "obstacle":
         z1, z2, z3, rep = decode_obstacle_state(state)
         return f"z={z1} {z2} {z3} rep={rep}"
@@ -240,27 +236,30 @@ def _rows(visits: np.ndarray, top: int) -> np.ndarray:
     return (visited if visited.size else order)[:top]
 
 
-def _table(name: str, q: np.ndarray, visits: np.ndarray, top: int) -> list[str]:
-    rows = _rows(visits, top)
-    joint = q.shape[1] == N_JOINT_ACTIONS
-    labels = ["best joint actions"] if joint else ACTION_LABELS[name][: q.shape[1]]
+def _table(name: str, agent: dict[str, Any]) -> list[str]:
+    rows = agent["rows"]
+    joint = agent["actions"] == N_JOINT_ACTIONS
+    labels = ["best joint actions"] if joint else ACTION_LABELS[name][: agent["actions"]]
     width = 9
-    head = f"  {'state':>5}  {'percepts':<16} {'visits':>6}  " + " ".join(
+    pw = max([PERCEPTS_WIDTH, *(len(r["percepts"]) for r in rows)])
+    head = f"  {'state':>5}  {'percepts':<{pw}} {'visits':>6}  " + " ".join(
         f"{label:>{width}}" for label in labels
     )
     out = [head, "  " + "-" * (len(head) - 2)]
-    for state in rows:
-        row, greedy = q[state], int(np.argmax(q[state]))
-        prefix = f"  {state:>5}  {_percepts(name, int(state)):<16} {int(visits[state].sum()):>6}  "
+    for r in rows:
+        q = r["q"]
+        prefix = f"  {r['state']:>5}  {r['percepts']:<{pw}} {r['visits']:>6}  "
         if joint:
-            best = np.argsort(-row, kind="stable")[:JOINT_BEST_SHOWN]
-            cells = ", ".join(f"{_joint_label(int(a))}={row[a]:.2f}" for a in best)
+            best = np.argsort(-np.asarray(q), kind="stable")[:JOINT_BEST_SHOWN]
+            cells = ", ".join(f"{_joint_label(int(a))}={q[a]:.2f}" for a in best)
         else:
             cells = " ".join(
-                f"{row[a]:>{width - 1}.2f}{'*' if a == greedy else ' '}" for a in range(row.size)
+                f"{v:>{width - 1}.2f}{'*' if a == r['greedy'] else ' '}" for a, v in enumerate(q)
             )
         out.append(prefix + cells)
-    out.append(f"  ({len(rows)} of {q.shape[0]} states shown; * = greedy action)")
+    out.append(f"  ({len(rows)} of {agent['states']} states shown; * = greedy action)")
+    if name == "goal" and agent["states"] > N_GOAL_STATES:
+        out.append("  (c = the clearance class of b1's range: [humaq.ranks] b1_clearance_edges_cm)")
     if name == "hunger":
         out.append(
             "  (while the battery is fine the policy never shuts down unless "

@@ -46,9 +46,9 @@ def _as_dict(m: Mission) -> dict[str, Any]:
 
 def _show_text(m: Mission) -> str:
     env = m.environment
-    lines = [
-        f"mission      {m.name}   ({m.source})",
-        f"             {m.description}",
+    lines = [f"mission      {m.name}   ({m.source})"]
+    lines += [f"             {m.description}"] if m.description else []
+    lines += [
         f"environment  {env.name}: traction {env.traction}, heading noise "
         f"{env.heading_noise_dps} deg/√s, ambient {env.ambient_counts} counts, light noise "
         f"{env.light_noise_counts}, range noise {env.range_noise_cm} cm",

@@ -115,3 +115,22 @@ def test_show_runs_as_a_subprocess_through_the_humaq_entry_point(tmp_path):
         timeout=120,
     )
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and "nope.npz" in bad.stderr
+
+
+def test_show_default_preset_tables_with_clearance_classes(tmp_path, capsys):
+    """The default learner's goal table has a clearance class per paper state (what
+    `humaq demo` writes): each row says its class as well as b1 b2 b3 rep."""
+    p = HuMAQ(load_humaq_config({}), np.random.default_rng(0))
+    state = p.state_dict()
+    q = state["agents"]["goal"]["q"]
+    x = goal_state(2, 3, 1, 0) + 2 * 1024  # clearance class 2
+    assert q.shape[0] > x
+    q[x, 1] = 99.0
+    state["agents"]["goal"]["visits"][x, 1] = 5
+    final = tmp_path / "default.npz"
+    save_state(final, state, {"seed": 0})
+    assert qtable_cli.main(["show", str(final), "--agent", "goal", "--top", "1"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.strip().startswith(str(x)))
+    assert "b=2 3 1 rep=0 c=2" in row and "99.00*" in row
+    assert f"(1 of {q.shape[0]} states shown" in out and "c = the clearance class" in out
