@@ -121,4 +121,3 @@ class ReplayLink(Link):
         self._next_check()
         self._closed = False
         return self
-
