@@ -14,7 +14,7 @@ have decided differently. It cannot re-drive the rover: the log holds only where
 decisions took it.
 
 A bare tlog (another tool's, or without configuration) still yields its telemetry and the
-head sweeps seen in it (`mission.replay_telemetry`).
+head sweeps seen in it (`mission.replay.telemetry`).
 """
 
 from __future__ import annotations
@@ -34,22 +34,21 @@ from companion.config import CompanionConfig, load_config
 from companion.controller import RunSummary, run_mission
 from companion.link import Identity
 from companion.record import POLICY_KIND_HUMAQ
-from mission import replay_telemetry
 from mission.gc_pause import gc_paused
-from mission.replay_inputs import ReplayError, RunInputs, resolve_inputs
-from mission.replay_link import ReplayLink
-from mission.replay_policy import RecordingPolicy, Step, build_policy
-from mission.replay_settings import ReplaySettings, load_settings
-from mission.replay_telemetry import Telemetry, TelemetryBuilder
-from mission.replay_verify import (
+from mission.replay.inputs import ReplayError, RunInputs, resolve_inputs
+from mission.replay.link import ReplayLink
+from mission.replay.policy import RecordingPolicy, Step, build_policy
+from mission.replay.settings import ReplaySettings, load_settings
+from mission.replay.telemetry import HeadSettings, Telemetry, TelemetryBuilder
+from mission.replay.tlog import Damage, TlogError, TlogReader
+from mission.replay.verify import (
     NOT_COMPARED,
     Mismatch,
     compare_commands,
     compare_tables,
     compare_updates,
 )
-from mission.replay_whatif import WhatIfDiff, what_if
-from mission.tlog_reader import Damage, TlogError, TlogReader
+from mission.replay.whatif import WhatIfDiff, what_if
 
 # What the telemetry-only report reads; everything else is validated but not decoded.
 TELEMETRY_MSG_IDS = frozenset(
@@ -262,15 +261,16 @@ def replay_path(
     return result
 
 
-# The replayed Vehicle's wall clock: it never moves (float() is 0.0, and a C call: the Vehicle
-# reads its wall clock twice per message). Wall time only drives the heartbeat rate, the
-# link-loss timer and the stall watchdog, none of which the recorded decisions depend on; a
-# replay paused on a loaded machine must not trip the watchdog.
-_still_clock: Callable[[], float] = float
+def _still_clock() -> float:
+    """The replayed Vehicle's wall clock, which never moves. Wall time only drives the
+    heartbeat rate, the link-loss timer and the stall watchdog, none of which the recorded
+    decisions depend on; a replay paused on a loaded machine must not trip the watchdog."""
+    return 0.0
 
-# No stop request (bool() is False, and a C call: the controller polls it at every message of
-# its waits).
-_never: Callable[[], bool] = bool
+
+def _never() -> bool:
+    """No stop request."""
+    return False
 
 
 def _no_sleep(_seconds: float) -> None:
@@ -322,9 +322,9 @@ class _LogTap:
             pass
 
 
-def _head(config: CompanionConfig | None) -> replay_telemetry.HeadSettings:
+def _head(config: CompanionConfig | None) -> HeadSettings:
     cfg = config or load_config()
-    return replay_telemetry.HeadSettings(
+    return HeadSettings(
         servo=cfg.head.servo,
         pwm_us=tuple(cfg.head.pwm_us),
         light_name=cfg.sensors.light.name,
@@ -342,7 +342,7 @@ def _verify(
 ) -> None:
     vs = settings.verify
     recorded = [m for m in outgoing if m.get_type() not in NOT_COMPARED]
-    replayed = [s.msg for s in link.sent if s.msg.get_type() not in NOT_COMPARED]
+    replayed = [m for m in link.sent if m.get_type() not in NOT_COMPARED]
     bounds = [s.sends_before for s in result.steps]
     update_of = [bisect.bisect_right(bounds, i) for i in range(len(replayed))]
     result.commands_compared = min(len(recorded), len(replayed))
