@@ -1,40 +1,35 @@
 """Typed companion configuration: companion/defaults.toml overlaid by the user's TOML.
 
-Every number the companion uses has a documented default in defaults.toml; this module only
-checks and types them. Errors name the file, the field, what was expected and what was seen.
+Every number the companion uses has a documented default in defaults.toml; the Sections below
+only declare each table's types and valid ranges (a new key: one line there, one line here).
 The [humaq] table is handed unchanged to the learning core's own loader.
 """
 
 from __future__ import annotations
 
-import copy
 import math
-import tomllib
-import types
-import typing
-from collections.abc import Set as AbstractSet
-from dataclasses import dataclass, fields, is_dataclass
-from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-DEFAULTS_NAME = "defaults.toml"
+import msgspec
+from msgspec import Meta
+
+import tomlconf
+from tomlconf import Count, NonNegative, Positive, Section, check
 
 
-class ConfigError(ValueError):
+class ConfigError(tomlconf.ConfigError):
     """A configuration file or value is wrong; the message says where and how."""
 
 
-@dataclass(frozen=True)
-class SigningConfig:
+class SigningConfig(Section):
     key_file: str
     key_env: str
     reject_unsigned: bool
-    link_id: int
+    link_id: Count
 
 
-@dataclass(frozen=True)
-class ReconnectConfig:
+class ReconnectConfig(Section):
     enabled: bool
     attempts: int
     backoff_initial_s: float
@@ -42,20 +37,18 @@ class ReconnectConfig:
     resume: bool
 
 
-@dataclass(frozen=True)
-class LinkConfig:
+class LinkConfig(Section):
     url: str
     connect_timeout_s: float
     link_loss_timeout_s: float
-    poll_s: float
+    poll_s: Positive
     clock_leap_s: float
     clock_leap_confirm: int
     signing: SigningConfig
     reconnect: ReconnectConfig
 
 
-@dataclass(frozen=True)
-class IdentityConfig:
+class IdentityConfig(Section):
     sysid: int
     compid: int
     autopilot_sysid: int
@@ -63,15 +56,18 @@ class IdentityConfig:
     vehicle_type: int
     autopilot_type: int
 
+    def __post_init__(self) -> None:
+        ours, autopilot = (self.sysid, self.compid), (self.autopilot_sysid, self.autopilot_compid)
+        expected = "the vehicle's sysid with compid 191 (not 255, not the autopilot's id)"
+        check(self.sysid != 255 and ours != autopilot, "", expected, ours)
 
-@dataclass(frozen=True)
-class HeartbeatConfig:
-    rate_hz: float
+
+class HeartbeatConfig(Section):
+    rate_hz: Positive
 
 
-@dataclass(frozen=True)
-class CommandConfig:
-    ack_timeout_s: float
+class CommandConfig(Section):
+    ack_timeout_s: Positive
     retries: int
     confirm_timeout_s: float
     failure_text_s: float
@@ -79,36 +75,32 @@ class CommandConfig:
     param_retries: int
 
 
-@dataclass(frozen=True)
-class ReadyConfig:
+class ReadyConfig(Section):
     timeout_s: float
     require_ekf: bool
     require_position: bool
 
 
-@dataclass(frozen=True)
-class SteeringConfig:
-    method: str
-    keepalive_hz: float
+class SteeringConfig(Section):
+    method: Literal["attitude", "position"]
+    keepalive_hz: Annotated[float, Meta(ge=2.0, le=10.0)]  # GUIDED stops after 3 s without
     wp_speed_default_m_s: float
     turn_in_place: bool
     turn_tolerance_deg: float
     turn_timeout_s: float
 
 
-@dataclass(frozen=True)
-class HeadConfig:
+class HeadConfig(Section):
     servo: int
-    pwm_us: tuple[int, ...]
-    slew_deg_s: float
+    pwm_us: Annotated[tuple[int, ...], Meta(min_length=8, max_length=8)]  # one per sector
+    slew_deg_s: Positive
     settle_s: float
     sample_timeout_s: float
     alternate: bool
 
 
-@dataclass(frozen=True)
-class BatteryConfig:
-    source: str
+class BatteryConfig(Section):
+    source: Literal["auto", "sys_status", "battery_status"]
     battery_id: int
     process_noise_v2: float
     measurement_noise_v2: float
@@ -118,34 +110,35 @@ class BatteryConfig:
     min_valid_v: float
     max_valid_v: float
 
+    def __post_init__(self) -> None:
+        check(
+            self.critical_v < self.low_v, "critical_v", f"< low_v ({self.low_v})", self.critical_v
+        )
 
-@dataclass(frozen=True)
-class RangeConfig:
+
+class RangeConfig(Section):
     sensor_id: int
-    max_range_cm: float
+    max_range_cm: Positive
 
 
-@dataclass(frozen=True)
-class LightConfig:
-    source: str
+class LightConfig(Section):
+    source: Literal["named_value_float"]
     name: str
     max_value: float
     presence_timeout_s: float
 
 
-@dataclass(frozen=True)
-class SensorsConfig:
+class SensorsConfig(Section):
     battery: BatteryConfig
     range: RangeConfig
     light: LightConfig
 
 
-@dataclass(frozen=True)
-class MotionConfig:
-    step_s: float
+class MotionConfig(Section):
+    step_s: Positive
     stop_s: float
-    wheel_diameter_m: float
-    speed_rpm: tuple[float, ...]
+    wheel_diameter_m: Positive
+    speed_rpm: Annotated[tuple[float, ...], Meta(min_length=5, max_length=5)]  # Table VI 0..4
     zone0_cm: float
     look_ahead: bool
 
@@ -154,39 +147,36 @@ class MotionConfig:
         return self.speed_rpm[level] / 60.0 * math.pi * self.wheel_diameter_m
 
 
-@dataclass(frozen=True)
-class GoalConfig:
+class GoalConfig(Section):
     light_threshold: float
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    seed: int
-    max_updates: int
+class RunConfig(Section):
+    seed: Count
+    max_updates: Count
     save_every_updates: int
-    run_index: int
+    run_index: Count
     disarm_at_end: bool
     retake_guided: bool
 
 
-@dataclass(frozen=True)
-class WatchdogConfig:
-    stall_timeout_s: float
+class WatchdogConfig(Section):
+    stall_timeout_s: NonNegative  # 0 = off
 
 
-@dataclass(frozen=True)
-class CheckConfig:
+class CheckConfig(Section):
     ready_timeout_s: float
     light_change_min: float
     rover_versions: tuple[str, ...]
 
 
-@dataclass(frozen=True)
-class CompanionConfig:
+class CompanionTables(Section):
+    """The tables of companion/defaults.toml."""
+
     link: LinkConfig
     identity: IdentityConfig
     heartbeat: HeartbeatConfig
-    streams: dict[str, float]
+    streams: dict[str, float]  # MAVLink message name -> Hz
     command: CommandConfig
     ready: ReadyConfig
     steering: SteeringConfig
@@ -198,219 +188,53 @@ class CompanionConfig:
     watchdog: WatchdogConfig
     check: CheckConfig
     humaq: dict[str, Any]
-    source: str = "defaults"  # where the overlay came from (for messages and run.json)
-    raw: dict[str, Any] | None = None  # the merged TOML tables (written to config.toml)
+
+    def __post_init__(self) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        for name in self.streams:
+            known = hasattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            check(known, f"streams.{name}", "a MAVLink message name (e.g. ATTITUDE)", name)
 
 
-# Field constraints beyond the type: value checks that give actionable messages.
-_CHOICES = {
-    "steering.method": ("attitude", "position"),
-    "sensors.battery.source": ("auto", "sys_status", "battery_status"),
-    "sensors.light.source": ("named_value_float",),
-}
-_NONNEGATIVE_INTS = {"run.max_updates", "run.run_index", "run.seed", "link.signing.link_id"}
+class CompanionConfig(CompanionTables):
+    """The companion's whole configuration, and where it came from."""
+
+    source: str = "defaults"  # the user's file (for messages and run.json)
+
+
+DEFAULTS = ("companion", "defaults.toml")
 
 
 def default_table() -> dict[str, Any]:
     """The embedded defaults as a plain TOML table."""
-    text = resources.files("companion").joinpath(DEFAULTS_NAME).read_text()
-    return tomllib.loads(text)
+    return tomlconf.packaged(*DEFAULTS)
+
+
+def _build(layers: list[tomlconf.Layer], source: str) -> CompanionConfig:
+    tables = tomlconf.build(CompanionTables, layers, ConfigError)
+    return CompanionConfig(**msgspec.structs.asdict(tables), source=source)
 
 
 def load_config(
     path: str | Path | None = None, overrides: dict[str, Any] | None = None
 ) -> CompanionConfig:
     """Defaults, overlaid by the TOML file at `path`, overlaid by `overrides` (nested dict)."""
-    table = default_table()
-    source = "defaults"
+    layers = [("/".join(DEFAULTS), default_table())]
     if path is not None:
-        p = Path(path)
-        try:
-            user = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"{p}: config file not found") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-        _overlay(table, user, str(p), "")
-        source = str(p)
+        layers.append((str(path), tomlconf.read(path, ConfigError)))
     if overrides:
-        _overlay(table, overrides, "overrides", "")
-    return config_from_table(table, source)
-
-
-def config_from_table(table: dict[str, Any], source: str = "table") -> CompanionConfig:
-    """Type-check a complete (merged) table into a CompanionConfig."""
-    values = _build(CompanionConfig, table, source, "", skip={"source", "raw"})
-    cfg = CompanionConfig(**values, source=source, raw=copy.deepcopy(table))
-    _check(cfg, source)
-    return cfg
+        layers.append(("overrides", overrides))
+    return _build(layers, "defaults" if path is None else str(path))
 
 
 def with_overrides(cfg: CompanionConfig, overrides: dict[str, Any]) -> CompanionConfig:
     """A copy of `cfg` with nested `overrides` applied (e.g. the mission's goal threshold)."""
-    table = copy.deepcopy(cfg.raw or {})
-    _overlay(table, overrides, "overrides", "")
-    return config_from_table(table, cfg.source)
+    return _build([(cfg.source, to_table(cfg)), ("overrides", overrides)], cfg.source)
 
 
-def _overlay(base: dict[str, Any], user: dict[str, Any], source: str, prefix: str) -> None:
-    for key, value in user.items():
-        name = f"{prefix}{key}"
-        free_form = prefix.startswith(("humaq.", "streams."))  # open tables
-        if key not in base and not free_form:
-            known = ", ".join(sorted(base)) or "none"
-            raise ConfigError(f"{source}: unknown field {name!r} (known here: {known})")
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _overlay(base[key], value, source, f"{name}.")
-        else:
-            base[key] = value
-
-
-def _build(
-    cls: type, table: Any, source: str, prefix: str, skip: AbstractSet[str] = frozenset()
-) -> dict:
-    if not isinstance(table, dict):
-        raise ConfigError(
-            f"{source}: field {prefix.rstrip('.')!r}: expected a table, got {table!r}"
-        )
-    hints = typing.get_type_hints(cls)
-    out: dict[str, Any] = {}
-    for f in fields(cls):
-        if f.name in skip:
-            continue
-        name = f"{prefix}{f.name}"
-        if f.name not in table:
-            raise ConfigError(f"{source}: missing field {name!r}")
-        out[f.name] = _coerce(hints[f.name], table[f.name], source, name)
-    return out
-
-
-def _coerce(hint: Any, value: Any, source: str, name: str) -> Any:
-    if isinstance(hint, type) and is_dataclass(hint):
-        return hint(**_build(hint, value, source, f"{name}."))
-    origin = typing.get_origin(hint)
-    if origin is tuple:
-        (item,) = (a for a in typing.get_args(hint) if a is not Ellipsis)
-        if not isinstance(value, list):
-            raise ConfigError(f"{source}: field {name!r}: expected a list, got {value!r}")
-        return tuple(_coerce(item, v, source, f"{name}[{i}]") for i, v in enumerate(value))
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{source}: field {name!r}: expected a table, got {value!r}")
-        if typing.get_args(hint)[1] is float:
-            return {k: _coerce(float, v, source, f"{name}.{k}") for k, v in value.items()}
-        return dict(value)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{source}: field {name!r}: expected true/false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{source}: field {name!r}: expected an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{source}: field {name!r}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{source}: field {name!r}: expected a finite number, got {value}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{source}: field {name!r}: expected a string, got {value!r}")
-        return value
-    if isinstance(hint, types.UnionType):  # pragma: no cover - no such fields today
-        return value
-    raise TypeError(f"config field {name}: unsupported type {hint}")
-
-
-def _check(cfg: CompanionConfig, source: str) -> None:
-    def bad(name: str, expected: str, seen: Any) -> ConfigError:
-        return ConfigError(f"{source}: field {name!r}: expected {expected}, got {seen!r}")
-
-    for name, allowed in _CHOICES.items():
-        value = _get(cfg, name)
-        if value not in allowed:
-            raise bad(name, "one of " + ", ".join(allowed), value)
-    for name in _NONNEGATIVE_INTS:
-        if _get(cfg, name) < 0:
-            raise bad(name, ">= 0", _get(cfg, name))
-    if len(cfg.head.pwm_us) != 8:
-        raise bad("head.pwm_us", "8 PWM values (one per sector)", list(cfg.head.pwm_us))
-    if len(cfg.motion.speed_rpm) != 5:
-        raise bad("motion.speed_rpm", "5 RPM values (Table VI levels 0..4)", cfg.motion.speed_rpm)
-    if not 2.0 <= cfg.steering.keepalive_hz <= 10.0:
-        raise bad(
-            "steering.keepalive_hz", "2..10 Hz (GUIDED stops after 3 s)", cfg.steering.keepalive_hz
-        )
-    if cfg.identity.sysid == 255 or (cfg.identity.sysid, cfg.identity.compid) == (
-        cfg.identity.autopilot_sysid,
-        cfg.identity.autopilot_compid,
-    ):
-        raise bad(
-            "identity",
-            "the vehicle's sysid with compid 191 (not 255, not the autopilot's id)",
-            (cfg.identity.sysid, cfg.identity.compid),
-        )
-    b = cfg.sensors.battery
-    if not b.critical_v < b.low_v:
-        raise bad("sensors.battery.critical_v", f"< low_v ({b.low_v})", b.critical_v)
-    for name in (
-        "motion.step_s",
-        "motion.wheel_diameter_m",
-        "head.slew_deg_s",
-        "heartbeat.rate_hz",
-        "link.poll_s",
-        "command.ack_timeout_s",
-        "sensors.range.max_range_cm",
-    ):
-        if _get(cfg, name) <= 0:
-            raise bad(name, "> 0", _get(cfg, name))
-    if cfg.watchdog.stall_timeout_s < 0:
-        raise bad("watchdog.stall_timeout_s", ">= 0 (0 = off)", cfg.watchdog.stall_timeout_s)
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
-    for msg_name in cfg.streams:
-        if not hasattr(mavlink, f"MAVLINK_MSG_ID_{msg_name}"):
-            raise bad(f"streams.{msg_name}", "a MAVLink message name (e.g. ATTITUDE)", msg_name)
-
-
-def _get(cfg: Any, dotted: str) -> Any:
-    for part in dotted.split("."):
-        cfg = getattr(cfg, part)
-    return cfg
-
-
-def dump_toml(table: dict[str, Any]) -> str:
-    """Write a merged table back as TOML (config.toml of the run record)."""
-    lines: list[str] = []
-
-    def emit(tbl: dict[str, Any], prefix: str) -> None:
-        scalars = {k: v for k, v in tbl.items() if not isinstance(v, dict)}
-        subs = {k: v for k, v in tbl.items() if isinstance(v, dict)}
-        if prefix and (scalars or not subs):
-            lines.append(f"[{prefix}]")
-        for k, v in scalars.items():
-            lines.append(f"{_key(k)} = {_value(v)}")
-        if scalars:
-            lines.append("")
-        for k, v in subs.items():
-            emit(v, f"{prefix}.{_key(k)}" if prefix else _key(k))
-
-    emit(table, "")
-    return "\n".join(lines) + "\n"
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else f'"{k}"'
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    raise ConfigError(f"cannot write {v!r} to TOML")
+def to_table(cfg: CompanionConfig) -> dict[str, Any]:
+    """The configuration as a plain TOML table (the run record's config.toml)."""
+    table = tomlconf.to_table(cfg)
+    del table["source"]
+    return table

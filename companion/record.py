@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from companion.config import CompanionConfig, dump_toml
+import tomlconf
+from companion.config import CompanionConfig, to_table
 from companion.humaq import qtables
 from companion.humaq.learner import HuMAQ
 from companion.humaq.types import Observation, Policy, UpdateRecord
@@ -153,7 +154,7 @@ class RunRecord:
             "summary": None,
             **(extra or {}),
         }
-        (self.dir / "config.toml").write_text(dump_toml(config.raw or {}))
+        (self.dir / "config.toml").write_text(tomlconf.dumps(to_table(config)))
         self.tlog = TlogWriter(self.dir / "mavlink.tlog")
         self._updates = (self.dir / "updates.jsonl").open("w")
         self._write_run_json()

@@ -1,86 +1,94 @@
 """Typed configuration of the HuMAQ learning core.
 
 The defaults live in `defaults.toml` beside this module (every number documented there); the
-dataclasses below only declare types and valid ranges, so there is one place to read what a
-value means. `load_humaq_config` overlays a caller's table (the companion's `[humaq]` section,
-a campaign method's overrides) and rejects unknown keys, wrong types and out-of-range values
-with an error naming the field, what was expected and what was seen.
+Sections below only declare types and valid ranges, so there is one place to read what a
+value means (a new key: one line there, one line here). `load_humaq_config` lays the preset
+the caller names and then the caller's table (the companion's `[humaq]` section, a campaign
+method's overrides) on the defaults; unknown keys, wrong types and out-of-range values are
+errors naming the key, what was expected and what was seen.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-import tomllib
-import typing
-from dataclasses import dataclass, field, fields, is_dataclass
 from importlib import resources
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from msgspec import Meta
+
+import tomlconf
+from tomlconf import Fraction, NonNegative, Positive, Section, check, increasing
 
 N_SPEED_LEVELS = 5  # Table VI
 N_ZONES = 5  # Table IV
 
 
-class HumaqConfigError(ValueError):
+class HumaqConfigError(tomlconf.ConfigError):
     """A [humaq] configuration value is missing, unknown, of the wrong type or out of range."""
 
 
-def _rng(lo: float | None = None, hi: float | None = None, **extra: Any) -> dict[str, Any]:
-    return {"min": lo, "max": hi, **extra}
-
-
-@dataclass(frozen=True)
-class InitOffsetConfig:
+class InitOffsetConfig(Section):
     """Per-agent shift of the initial random table (optimistic initial values)."""
 
-    goal: float = field(metadata=_rng())
-    obstacle: float = field(metadata=_rng())
-    hunger: float = field(metadata=_rng())
+    goal: float
+    obstacle: float
+    hunger: float
 
     def of(self, agent: str) -> float:
         """The offset of agent `agent` ("goal", "obstacle" or "hunger")."""
         return float(getattr(self, agent))
 
 
-@dataclass(frozen=True)
-class PriorConfig:
+class PriorConfig(Section):
     """Innate initial values laid on the random table: instinct first, learning refines it."""
 
-    goal_toward_brightest: float = field(metadata=_rng(0.0))
-    obstacle_per_speed_level: float = field(metadata=_rng(0.0))
+    goal_toward_brightest: NonNegative
+    obstacle_per_speed_level: NonNegative
 
 
-@dataclass(frozen=True)
-class LearningConfig:
+class LearningConfig(Section):
     """Watkins update: discount, learning-rate schedule, initial random table."""
 
-    gamma: float = field(metadata=_rng(0.0, 1.0))
-    beta_initial: float = field(metadata=_rng(0.0, 1.0))
-    beta_decay: float = field(metadata=_rng(0.0))
-    beta_min: float = field(metadata=_rng(0.0, 1.0))
-    init_low: float = field(metadata=_rng())
-    init_high: float = field(metadata=_rng())
+    gamma: Fraction
+    beta_initial: Fraction
+    beta_decay: NonNegative
+    beta_min: Fraction
+    init_low: float
+    init_high: float
     init_offset: InitOffsetConfig
     prior: PriorConfig
+
+    def __post_init__(self) -> None:
+        check(
+            self.init_low < self.init_high,
+            "init_low",
+            f"< init_high ({self.init_high})",
+            self.init_low,
+        )
+        check(
+            self.beta_min <= self.beta_initial,
+            "beta_min",
+            f"<= beta_initial ({self.beta_initial})",
+            self.beta_min,
+        )
 
     def beta(self, visits: int) -> float:
         """Learning rate for the update of a (state, action) pair already updated `visits` times."""
         return max(self.beta_min, self.beta_initial / (1.0 + self.beta_decay * visits))
 
 
-@dataclass(frozen=True)
-class ExplorationConfig:
+class ExplorationConfig(Section):
     """Action selection and its decay across runs."""
 
-    strategy: str = field(metadata=_rng(choices=("epsilon_greedy", "softmax")))
-    epsilon_initial: float = field(metadata=_rng(0.0, 1.0))
-    epsilon_decay: float = field(metadata=_rng(0.0, 1.0))
-    epsilon_min: float = field(metadata=_rng(0.0, 1.0))
-    temperature_initial: float = field(metadata=_rng(0.0, exclusive_min=True))
-    temperature_decay: float = field(metadata=_rng(0.0, 1.0))
-    temperature_min: float = field(metadata=_rng(0.0, exclusive_min=True))
-    repeating_epsilon: float = field(metadata=_rng(0.0, 1.0))
-    count_bonus: float = field(metadata=_rng(0.0))
+    strategy: Literal["epsilon_greedy", "softmax"]
+    epsilon_initial: Fraction
+    epsilon_decay: Fraction
+    epsilon_min: Fraction
+    temperature_initial: Positive
+    temperature_decay: Fraction
+    temperature_min: Positive
+    repeating_epsilon: Fraction
+    count_bonus: NonNegative
 
     def epsilon(self, runs_completed: int) -> float:
         """Exploration probability for a run after `runs_completed` earlier runs."""
@@ -93,45 +101,49 @@ class ExplorationConfig:
         )
 
 
-@dataclass(frozen=True)
-class ArbiterConfig:
+class ArbiterConfig(Section):
     """Which arbiter combines the agents, and its options."""
 
-    name: str = field(metadata=_rng(choices=("priority", "sum_q", "w_learning")))
-    all_blocked: str = field(metadata=_rng(choices=("stand_still", "clearest")))
-    rule_one: str = field(metadata=_rng(choices=("fallback", "mask")))
-    dark_view: str = field(metadata=_rng(choices=("learn", "wander")))
-    w_learning_rate: float = field(metadata=_rng(0.0, 1.0))
+    name: Literal["priority", "sum_q", "w_learning"]
+    all_blocked: Literal["stand_still", "clearest"]
+    rule_one: Literal["fallback", "mask"]
+    dark_view: Literal["learn", "wander"]
+    w_learning_rate: Fraction
 
 
-@dataclass(frozen=True)
-class WeightsConfig:
+class WeightsConfig(Section):
     """Eq. 4 weights of the agents' rewards in Case II."""
 
-    goal: float = field(metadata=_rng(0.0, 1.0))
-    obstacle: float = field(metadata=_rng(0.0, 1.0))
-    hunger: float = field(metadata=_rng(0.0, 1.0))
+    goal: Fraction
+    obstacle: Fraction
+    hunger: Fraction
+
+    def __post_init__(self) -> None:
+        total = self.goal + self.obstacle + self.hunger
+        check(
+            math.isclose(total, 1.0, abs_tol=1e-9),
+            "",
+            "goal + obstacle + hunger = 1 (eq. 4)",
+            (self.goal, self.obstacle, self.hunger),
+        )
 
     def of(self, agent: str) -> float:
         """The weight of agent `agent` ("goal", "obstacle" or "hunger")."""
         return float(getattr(self, agent))
 
 
-@dataclass(frozen=True)
-class RewardsConfig:
+class RewardsConfig(Section):
     """Eq. 3a/3b terms shared by the goal-seeking and obstacle-avoidance agents."""
 
-    no_repetition: float = field(metadata=_rng())
-    repetition: float = field(metadata=_rng())
-    repetition_scale: float = field(metadata=_rng(0.0))
-    goal_reached: float = field(metadata=_rng())
-    light_gain: str = field(
-        metadata=_rng(choices=("moved_direction", "brightest_on_arrival", "brightest", "potential"))
-    )
-    light_gain_scale: float = field(metadata=_rng(0.0))
-    max_range_cm: float = field(metadata=_rng(0.0, exclusive_min=True))
-    speed_bonus: float = field(metadata=_rng(0.0))
-    step_cost: float = field(metadata=_rng(0.0))
+    no_repetition: float
+    repetition: float
+    repetition_scale: NonNegative
+    goal_reached: float
+    light_gain: Literal["moved_direction", "brightest_on_arrival", "brightest", "potential"]
+    light_gain_scale: NonNegative
+    max_range_cm: Positive
+    speed_bonus: NonNegative
+    step_cost: NonNegative
 
     def repetition_term(self, repeated: bool) -> float:
         """The +10 / -20 (times scale) term for the next state's repetition percept."""
@@ -139,13 +151,15 @@ class RewardsConfig:
         return base * self.repetition_scale
 
 
-@dataclass(frozen=True)
-class RanksConfig:
+class RanksConfig(Section):
     """How the goal-seeking state ranks the sweep's sectors (b1, b2, b3)."""
 
-    dark_margin_counts: float = field(metadata=_rng(0.0))
-    dark_margin_sigmas: float = field(metadata=_rng(0.0))
-    b1_clearance_edges_cm: tuple[float, ...] = field(metadata=_rng(0.0, increasing=True))
+    dark_margin_counts: NonNegative
+    dark_margin_sigmas: NonNegative
+    b1_clearance_edges_cm: tuple[NonNegative, ...]
+
+    def __post_init__(self) -> None:
+        increasing("b1_clearance_edges_cm", self.b1_clearance_edges_cm)
 
     @property
     def clearance_classes(self) -> int:
@@ -153,29 +167,37 @@ class RanksConfig:
         return len(self.b1_clearance_edges_cm) + 1
 
 
-@dataclass(frozen=True)
-class RepetitionConfig:
+class RepetitionConfig(Section):
     """The repetition percept: brightest reading unchanged over a window of sweeps."""
 
-    window: int = field(metadata=_rng(2, 1000))
-    tolerance_counts: float = field(metadata=_rng(0.0))
+    window: Annotated[int, Meta(ge=2, le=1000)]
+    tolerance_counts: NonNegative
 
 
-@dataclass(frozen=True)
-class ZonesConfig:
+class ZonesConfig(Section):
     """Table IV zone edges and Rule II's speed cap per zone."""
 
-    edges_cm: tuple[float, ...] = field(metadata=_rng(0.0, length=N_ZONES - 1, increasing=True))
-    speed_cap_by_zone: tuple[int, ...] = field(metadata=_rng(0, N_SPEED_LEVELS - 1, length=N_ZONES))
+    edges_cm: Annotated[
+        tuple[NonNegative, ...], Meta(min_length=N_ZONES - 1, max_length=N_ZONES - 1)
+    ]
+    speed_cap_by_zone: Annotated[
+        tuple[Annotated[int, Meta(ge=0, le=N_SPEED_LEVELS - 1)], ...],
+        Meta(min_length=N_ZONES, max_length=N_ZONES),
+    ]
+
+    def __post_init__(self) -> None:
+        increasing("edges_cm", self.edges_cm)
 
 
-@dataclass(frozen=True)
-class SpeedConfig:
+class SpeedConfig(Section):
     """Table VI speed levels."""
 
-    levels_rpm: tuple[float, ...] = field(
-        metadata=_rng(0.0, length=N_SPEED_LEVELS, increasing=True)
-    )
+    levels_rpm: Annotated[
+        tuple[NonNegative, ...], Meta(min_length=N_SPEED_LEVELS, max_length=N_SPEED_LEVELS)
+    ]
+
+    def __post_init__(self) -> None:
+        increasing("levels_rpm", self.levels_rpm)
 
     def rpm(self, level: int) -> float:
         """Wheel RPM of speed level `level` (0..4)."""
@@ -184,20 +206,18 @@ class SpeedConfig:
         return self.levels_rpm[level]
 
 
-@dataclass(frozen=True)
-class HungerConfig:
+class HungerConfig(Section):
     """The project's rewards for the Hunger agent (the paper defines none)."""
 
-    reward_continue_ok: float = field(metadata=_rng())
-    reward_continue_low: float = field(metadata=_rng())
-    reward_shutdown_low: float = field(metadata=_rng())
-    reward_shutdown_ok: float = field(metadata=_rng())
-    reward_reached_critical: float = field(metadata=_rng())
-    allow_shutdown_when_fine: bool = field(metadata=_rng())
+    reward_continue_ok: float
+    reward_continue_low: float
+    reward_shutdown_low: float
+    reward_shutdown_ok: float
+    reward_reached_critical: float
+    allow_shutdown_when_fine: bool
 
 
-@dataclass(frozen=True)
-class HumaqConfig:
+class HumaqConfig(Section):
     """Everything the HuMAQ core needs; build it with `load_humaq_config`."""
 
     preset: str  # "default", or the presets/NAME.toml laid on the defaults (e.g. "paper")
@@ -214,13 +234,12 @@ class HumaqConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (TOML/JSON-friendly) of the effective configuration."""
-        return _to_dict(self)
+        return tomlconf.to_table(self)
 
 
 def default_config_dict() -> dict[str, Any]:
     """The parsed `defaults.toml`."""
-    text = resources.files(__package__).joinpath("defaults.toml").read_text(encoding="utf-8")
-    return tomllib.loads(text)
+    return tomlconf.packaged(__package__, "defaults.toml")
 
 
 DEFAULT_PRESET = "default"  # defaults.toml alone
@@ -239,164 +258,23 @@ def preset_dict(name: str) -> dict[str, Any]:
         return {}
     names = preset_names()
     if not isinstance(name, str) or name not in names:
-        raise HumaqConfigError(f"humaq.preset: expected one of {names}, got {name!r}")
-    path = resources.files(__package__).joinpath("presets", f"{name}.toml")
-    return tomllib.loads(path.read_text(encoding="utf-8"))
+        choices = ", ".join(map(repr, names))
+        raise HumaqConfigError(f"humaq.preset: expected one of {choices}, got {name!r}")
+    return tomlconf.packaged(__package__, f"presets/{name}.toml")
 
 
 def load_humaq_config(overrides: dict[str, Any] | None = None) -> HumaqConfig:
     """Defaults, then the preset the overrides name (`preset = "paper"`), then the rest of
     the overrides (nested tables as in defaults.toml), validated."""
-    merged = default_config_dict()
-    if overrides is not None:
-        if not isinstance(overrides, dict):
-            raise HumaqConfigError(
-                f"humaq: expected a table of overrides, got {type(overrides).__name__}"
-            )
-        preset = overrides.get("preset", DEFAULT_PRESET)
-        _merge(merged, preset_dict(preset), f"humaq (preset {preset})")
-        _merge(merged, overrides, "humaq")
-    config = _build(HumaqConfig, merged, "humaq")
-    _check_cross_field(config)
-    return config
-
-
-def _merge(base: dict[str, Any], extra: dict[str, Any], where: str) -> None:
-    for key, value in extra.items():
-        path = f"{where}.{key}"
-        if key not in base:
-            known = ", ".join(sorted(base))
-            raise HumaqConfigError(f"{path}: unknown key (known keys: {known})")
-        if isinstance(base[key], dict):
-            if not isinstance(value, dict):
-                raise HumaqConfigError(
-                    f"{path}: expected a table, got {type(value).__name__} {value!r}"
-                )
-            _merge(base[key], value, path)
-        else:
-            base[key] = value
-
-
-def _build(cls: type, data: dict[str, Any], where: str) -> Any:
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise HumaqConfigError(f"{where}: unknown key(s) {unknown} (known: {sorted(names)})")
-    values: dict[str, Any] = {}
-    for f in fields(cls):
-        path = f"{where}.{f.name}"
-        if f.name not in data:
-            raise HumaqConfigError(f"{path}: missing (expected {_describe(hints[f.name])})")
-        hint = hints[f.name]
-        if isinstance(hint, type) and is_dataclass(hint):
-            if not isinstance(data[f.name], dict):
-                raise HumaqConfigError(f"{path}: expected a table, got {data[f.name]!r}")
-            values[f.name] = _build(hint, data[f.name], path)
-        else:
-            values[f.name] = _coerce(hint, data[f.name], dict(f.metadata), path)
-    return cls(**values)
-
-
-def _describe(hint: Any) -> str:
-    if typing.get_origin(hint) is tuple:
-        return f"a list of {typing.get_args(hint)[0].__name__}"
-    return getattr(hint, "__name__", str(hint))
-
-
-def _coerce(hint: Any, value: Any, meta: dict[str, Any], path: str) -> Any:
-    if typing.get_origin(hint) is tuple:
-        item_type = typing.get_args(hint)[0]
-        if not isinstance(value, list | tuple):
-            raise HumaqConfigError(f"{path}: expected {_describe(hint)}, got {value!r}")
-        length = meta.get("length")
-        if length is not None and len(value) != length:
-            raise HumaqConfigError(
-                f"{path}: expected {length} values, got {len(value)}: {list(value)!r}"
-            )
-        items = tuple(_scalar(item_type, v, meta, f"{path}[{i}]") for i, v in enumerate(value))
-        if meta.get("increasing") and any(b <= a for a, b in itertools.pairwise(items)):
-            raise HumaqConfigError(f"{path}: expected strictly increasing values, got {items!r}")
-        return items
-    return _scalar(hint, value, meta, path)
-
-
-def _scalar(kind: Any, value: Any, meta: dict[str, Any], path: str) -> Any:
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise HumaqConfigError(f"{path}: expected true or false, got {value!r}")
-        return value
-    if kind is str:
-        choices = meta.get("choices")
-        if not isinstance(value, str) or (choices and value not in choices):
-            raise HumaqConfigError(f"{path}: expected one of {list(choices or [])}, got {value!r}")
-        return value
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise HumaqConfigError(f"{path}: expected an integer, got {value!r}")
-        number: float = value
-    elif kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise HumaqConfigError(f"{path}: expected a number, got {value!r}")
-        number = float(value)
-        if not math.isfinite(number):
-            raise HumaqConfigError(f"{path}: expected a finite number, got {value!r}")
-    else:  # pragma: no cover - a new field type must be taught here
-        raise TypeError(f"{path}: unsupported config field type {kind!r}")
-    lo, hi = meta.get("min"), meta.get("max")
-    if lo is not None and (number < lo or (meta.get("exclusive_min") and number == lo)):
-        bound = ">" if meta.get("exclusive_min") else ">="
-        raise HumaqConfigError(f"{path}: expected a value {bound} {lo}, got {value!r}")
-    if hi is not None and number > hi:
-        raise HumaqConfigError(f"{path}: expected a value <= {hi}, got {value!r}")
-    return number
-
-
-def _check_cross_field(config: HumaqConfig) -> None:
-    w = config.weights
-    total = w.goal + w.obstacle + w.hunger
-    if not math.isclose(total, 1.0, abs_tol=1e-9):
+    overrides = {} if overrides is None else overrides
+    if not isinstance(overrides, dict):
         raise HumaqConfigError(
-            f"humaq.weights: expected goal + obstacle + hunger = 1 (eq. 4), got "
-            f"{w.goal} + {w.obstacle} + {w.hunger} = {total}"
+            f"humaq: expected a table of overrides, got {type(overrides).__name__}"
         )
-    lr = config.learning
-    if lr.init_high <= lr.init_low:
-        raise HumaqConfigError(
-            f"humaq.learning: expected init_low < init_high, got {lr.init_low} >= {lr.init_high}"
-        )
-    if lr.beta_min > lr.beta_initial:
-        raise HumaqConfigError(
-            f"humaq.learning: expected beta_min <= beta_initial, got "
-            f"{lr.beta_min} > {lr.beta_initial}"
-        )
-
-
-def _to_dict(obj: Any) -> Any:
-    if is_dataclass(obj):
-        return {f.name: _to_dict(getattr(obj, f.name)) for f in fields(obj)}
-    if isinstance(obj, tuple):
-        return list(obj)
-    return obj
-
-
-__all__ = [
-    "ArbiterConfig",
-    "ExplorationConfig",
-    "HumaqConfig",
-    "HumaqConfigError",
-    "HungerConfig",
-    "InitOffsetConfig",
-    "LearningConfig",
-    "PriorConfig",
-    "RanksConfig",
-    "RepetitionConfig",
-    "RewardsConfig",
-    "SpeedConfig",
-    "WeightsConfig",
-    "ZonesConfig",
-    "default_config_dict",
-    "load_humaq_config",
-    "preset_dict",
-    "preset_names",
-]
+    preset = overrides.get("preset", DEFAULT_PRESET)
+    layers = [
+        ("", default_config_dict()),
+        (f"preset {preset}", preset_dict(preset)),
+        ("", overrides),
+    ]
+    return tomlconf.build(HumaqConfig, layers, HumaqConfigError, root="humaq")

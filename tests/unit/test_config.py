@@ -6,7 +6,8 @@ import tomllib
 
 import pytest
 
-from companion.config import ConfigError, default_table, dump_toml, load_config, with_overrides
+import tomlconf
+from companion.config import ConfigError, default_table, load_config, to_table, with_overrides
 
 
 def test_defaults_match_the_shared_vehicle_table():
@@ -36,17 +37,37 @@ def test_user_file_overlays_table_by_table(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[head]\nservoo = 3\n", "unknown field 'head.servoo'"),
-        ("[head]\nservo = 'nine'\n", "field 'head.servo': expected an integer, got 'nine'"),
-        ("[steering]\nmethod = 'yaw_speed'\n", "expected one of attitude, position"),
-        ("[head]\npwm_us = [1000, 1200]\n", "expected 8 PWM values"),
-        ("[steering]\nkeepalive_hz = 0.5\n", "expected 2..10 Hz"),
-        ("[identity]\nsysid = 255\n", "not 255"),
-        ("[sensors.battery]\ncritical_v = 8.0\n", "expected < low_v"),
-        ("[streams]\nNOT_A_MESSAGE = 1.0\n", "a MAVLink message name"),
-        ("[motion]\nstep_s = -1.0\n", "'motion.step_s': expected > 0"),
-        ("head = 3\n", "expected a table"),
-        ("[run]\nretake_guided = 1\n", "expected true/false"),
+        ("[head]\nservoo = 3\n", "head.servoo: unknown key (known: servo, pwm_us, slew_deg_s,"),
+        ("[head]\nservo = 'nine'\n", "head.servo: expected an integer, got 'nine'"),
+        (
+            "[steering]\nmethod = 'yaw_speed'\n",
+            "steering.method: expected one of 'attitude', 'position', got 'yaw_speed'",
+        ),
+        (
+            "[head]\npwm_us = [1000, 1200]\n",
+            "head.pwm_us: expected a list of length >= 8, got [1000, 1200]",
+        ),
+        (
+            "[steering]\nkeepalive_hz = 0.5\n",
+            "steering.keepalive_hz: expected a number >= 2.0, got 0.5",
+        ),
+        (
+            "[identity]\nsysid = 255\n",
+            "identity: expected the vehicle's sysid with compid 191 (not 255",
+        ),
+        (
+            "[sensors.battery]\ncritical_v = 8.0\n",
+            "sensors.battery.critical_v: expected < low_v (7.4), got 8.0",
+        ),
+        (
+            "[streams]\nNOT_A_MESSAGE = 1.0\n",
+            "streams.NOT_A_MESSAGE: expected a MAVLink message name",
+        ),
+        ("[motion]\nstep_s = -1.0\n", "motion.step_s: expected a number > 0.0, got -1.0"),
+        ("head = 3\n", "head: expected a table, got 3"),
+        ("[motion]\nstep_s = nan\n", "motion.step_s: expected a finite number, got nan"),
+        ("[streams]\nATTITUDE = 'x'\n", "streams.ATTITUDE: expected a number, got 'x'"),
+        ("[run]\nretake_guided = 1\n", "run.retake_guided: expected true or false, got 1"),
     ],
 )
 def test_bad_values_name_file_field_expected_and_seen(tmp_path, text, message):
@@ -59,7 +80,7 @@ def test_bad_values_name_file_field_expected_and_seen(tmp_path, text, message):
 
 
 def test_missing_and_malformed_files(tmp_path):
-    with pytest.raises(ConfigError, match="config file not found"):
+    with pytest.raises(ConfigError, match=r"nope\.toml: file not found"):
         load_config(tmp_path / "nope.toml")
     f = tmp_path / "broken.toml"
     f.write_text("[head\n")
@@ -70,5 +91,7 @@ def test_missing_and_malformed_files(tmp_path):
 def test_overrides_and_round_trip_through_toml():
     cfg = with_overrides(load_config(), {"goal": {"light_threshold": 700.0}})
     assert cfg.goal.light_threshold == 700.0
-    assert tomllib.loads(dump_toml(cfg.raw)) == cfg.raw
+    table = to_table(cfg)
+    assert tomllib.loads(tomlconf.dumps(table)) == table
+    assert load_config(overrides=table) == cfg
     assert default_table()["goal"]["light_threshold"] != 700.0

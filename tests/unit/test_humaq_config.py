@@ -30,20 +30,35 @@ def test_effective_config_round_trips_through_a_plain_dict():
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"learnin": {}}, "humaq.learnin: unknown key"),
-        ({"learning": {"gama": 0.5}}, "humaq.learning.gama: unknown key"),
-        ({"learning": {"gamma": 1.5}}, r"humaq.learning.gamma: expected a value <= 1.0, got 1.5"),
+        ({"learnin": {}}, "humaq.learnin: unknown key \\(known: preset, learning, "),
+        ({"learning": {"gama": 0.5}}, "humaq.learning.gama: unknown key \\(known: gamma, "),
+        ({"learning": {"gamma": 1.5}}, r"humaq.learning.gamma: expected a number <= 1.0, got 1.5"),
         ({"learning": {"gamma": "high"}}, "humaq.learning.gamma: expected a number, got 'high'"),
         ({"learning": {"gamma": True}}, "expected a number, got True"),
-        ({"repetition": {"window": 2.5}}, "humaq.repetition.window: expected an integer"),
+        ({"repetition": {"window": 2.5}}, "humaq.repetition.window: expected an integer, got 2.5"),
         ({"exploration": {"strategy": "ucb"}}, "expected one of .*'softmax'.*got 'ucb'"),
-        ({"zones": {"edges_cm": [50, 40, 150, 200]}}, "expected strictly increasing"),
-        ({"speed": {"levels_rpm": [34, 67]}}, "levels_rpm: expected 5 values, got 2"),
-        ({"weights": {"goal": 0.5}}, r"goal \+ obstacle \+ hunger = 1 .* got 0.5 \+ 0.3 \+ 0.1"),
-        ({"learning": {"init_low": 2.0}}, "expected init_low < init_high"),
-        ({"learning": 3}, "humaq.learning: expected a table, got int 3"),
+        (
+            {"zones": {"edges_cm": [50, 40, 150, 200]}},
+            r"zones.edges_cm: expected strictly increasing values, got \[50.0, 40.0",
+        ),
+        (
+            {"speed": {"levels_rpm": [34, 67]}},
+            r"levels_rpm: expected a list of length >= 5, got \[34, 67\]",
+        ),
+        (
+            {"weights": {"goal": 0.5}},
+            r"weights: expected goal \+ obstacle \+ hunger = 1 .* got \(0.5, 0.3, 0.1\)",
+        ),
+        (
+            {"learning": {"init_low": 2.0}},
+            r"learning.init_low: expected < init_high \(1.0\), got 2.0",
+        ),
+        ({"learning": 3}, "humaq.learning: expected a table, got 3"),
         ({"hunger": {"allow_shutdown_when_fine": 1}}, "expected true or false, got 1"),
-        ({"exploration": {"temperature_initial": 0}}, "expected a value > 0.0"),
+        (
+            {"exploration": {"temperature_initial": 0}},
+            "temperature_initial: expected a number > 0.0, got 0",
+        ),
     ],
 )
 def test_bad_values_are_errors_naming_field_expected_and_seen(overrides, message):
