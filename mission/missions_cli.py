@@ -13,6 +13,8 @@ import sys
 from dataclasses import asdict
 from typing import Any
 
+from msgspec import to_builtins
+
 from companion.cli_common import EXIT_CODES_HELP, HelpFormatter
 from sitl.missions import Mission, MissionError, list_missions, load_mission
 
@@ -33,13 +35,13 @@ def _as_dict(m: Mission) -> dict[str, Any]:
         "name": m.name,
         "description": m.description,
         "source": m.source,
-        "environment": asdict(m.environment),
+        "environment": to_builtins(m.environment),
         "arena": asdict(m.arena),
         "lamps": [asdict(lamp) for lamp in m.lamps],
         "obstacles": [{"kind": type(o).__name__.lower(), **asdict(o)} for o in m.obstacles],
-        "start": asdict(m.start),
-        "goal": asdict(m.goal),
-        "limits": asdict(m.limits),
+        "start": to_builtins(m.start),
+        "goal": to_builtins(m.goal),
+        "limits": to_builtins(m.limits),
         "start_to_lamp_m": round(_lamp_distance(m), 3),
     }
 

@@ -7,66 +7,34 @@ the two sensors are.
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass, fields
 from importlib import resources
-from typing import Any
+from typing import Annotated, Any
+
+from msgspec import Meta
+
+import tomlconf
+from tomlconf import Fraction, Section
+
+Traction = Annotated[float, Meta(ge=0.05, le=1.0)]
+Counts = Annotated[float, Meta(ge=0.0, le=1023.0)]  # 10-bit light sensor
 
 
-class EnvironmentError_(ValueError):
+class EnvironmentError_(tomlconf.ConfigError):
     """A terrain table is malformed (raised through MissionError by the mission loader)."""
 
 
-@dataclass(frozen=True)
-class Terrain:
+class Terrain(Section):
     """What one of the paper's environments does to the rover and its sensors."""
 
     name: str
     description: str
-    traction: float  # fraction of commanded speed achieved (speed loss), 0 < t <= 1
-    turn_traction: float  # fraction of commanded turn rate achieved
-    heading_noise_dps: float  # heading random walk, deg / sqrt(s), while moving or turning
-    ambient_counts: float  # light sensor background (10-bit counts)
-    light_noise_counts: float  # light sensor noise, 1 sigma
-    range_noise_cm: float  # rangefinder noise, 1 sigma
-    range_dropout: float  # probability that a ping returns no echo
-
-
-_RANGES: dict[str, tuple[float, float]] = {
-    "traction": (0.05, 1.0),
-    "turn_traction": (0.05, 1.0),
-    "heading_noise_dps": (0.0, 90.0),
-    "ambient_counts": (0.0, 1023.0),
-    "light_noise_counts": (0.0, 1023.0),
-    "range_noise_cm": (0.0, 255.0),
-    "range_dropout": (0.0, 1.0),
-}
-
-
-def terrain_from_table(table: dict[str, Any], where: str) -> Terrain:
-    """Build and check a Terrain; errors name `where`, the key and the expected value."""
-    names = [f.name for f in fields(Terrain)]
-    unknown = sorted(set(table) - set(names))
-    if unknown:
-        raise EnvironmentError_(f"{where}: unknown key(s) {unknown}; expected {names}")
-    missing = [n for n in names if n not in table]
-    if missing:
-        raise EnvironmentError_(f"{where}: missing key(s) {missing}")
-    values: dict[str, Any] = {}
-    for n in names:
-        v = table[n]
-        if n in ("name", "description"):
-            if not isinstance(v, str):
-                raise EnvironmentError_(f"{where}.{n}: expected a string, got {v!r}")
-            values[n] = v
-            continue
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise EnvironmentError_(f"{where}.{n}: expected a number, got {v!r}")
-        lo, hi = _RANGES[n]
-        if not lo <= v <= hi:
-            raise EnvironmentError_(f"{where}.{n}: expected {lo}..{hi}, got {v}")
-        values[n] = float(v)
-    return Terrain(**values)
+    traction: Traction  # fraction of commanded speed achieved (speed loss), 0 < t <= 1
+    turn_traction: Traction  # fraction of commanded turn rate achieved
+    heading_noise_dps: Annotated[float, Meta(ge=0.0, le=90.0)]  # heading random walk, deg/sqrt(s)
+    ambient_counts: Counts  # light sensor background (10-bit counts)
+    light_noise_counts: Counts  # light sensor noise, 1 sigma
+    range_noise_cm: Annotated[float, Meta(ge=0.0, le=255.0)]  # rangefinder noise, 1 sigma
+    range_dropout: Fraction  # probability a ping returns no echo
 
 
 def list_environments() -> list[str]:
@@ -75,12 +43,15 @@ def list_environments() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+def environment_table(name: str) -> dict[str, Any]:
+    """An embedded terrain's table, by name."""
+    names = list_environments()
+    if name not in names:
+        choices = ", ".join(map(repr, names))
+        raise EnvironmentError_(f"environment: expected one of {choices}, got {name!r}")
+    return tomlconf.packaged("sitl", f"environments/{name}.toml")
+
+
 def load_environment(name: str) -> Terrain:
     """An embedded terrain by name."""
-    folder = resources.files("sitl").joinpath("environments")
-    res = folder.joinpath(f"{name}.toml")
-    if not res.is_file():
-        raise EnvironmentError_(
-            f"environment {name!r}: not embedded; expected one of {list_environments()}"
-        )
-    return terrain_from_table(tomllib.loads(res.read_text(encoding="utf-8")), f"{name}.toml")
+    return tomlconf.build(Terrain, [(f"{name}.toml", environment_table(name))], EnvironmentError_)

@@ -8,44 +8,122 @@ these files are written by hand. See docs/interfaces.md §4 and sitl/missions/*.
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from sitl.environments import EnvironmentError_, Terrain, load_environment, terrain_from_table
+import msgspec
+from msgspec import Meta
+
+import tomlconf
+from sitl.environments import EnvironmentError_, Terrain, environment_table, load_environment
 from sitl.world import Arena, Box, Circle, Lamp, Obstacle, Wall, World
+from tomlconf import Fraction, NonNegative, Section, check
+
+Size = Annotated[float, Meta(ge=0.01)]
 
 
-class MissionError(ValueError):
+class MissionError(tomlconf.ConfigError):
     """A mission file is missing, unreadable or has a wrong field."""
 
 
-@dataclass(frozen=True)
-class StartPose:
+class StartPose(Section):
     """Where and facing which way the rover boots."""
 
     x: float
     y: float
-    heading_deg: float
+    heading_deg: Annotated[float, Meta(ge=0.0, le=360.0)]
 
 
-@dataclass(frozen=True)
-class Goal:
+class Goal(Section):
     """When the run counts as done: for the companion and for ground truth."""
 
-    light_threshold: float  # companion: brightest reading at which it considers the goal reached
-    radius_m: float  # campaigns: reached when the rover is this close to the nearest lamp
+    # companion: brightest reading at which it considers the goal reached
+    light_threshold: Annotated[float, Meta(ge=0.0, le=1023.0)]
+    radius_m: Size  # campaigns: reached when the rover is this close to the nearest lamp
 
 
-@dataclass(frozen=True)
-class Limits:
+class Limits(Section):
     """Campaign limits of one run."""
 
-    max_updates: int
-    max_time_s: float
+    max_updates: Annotated[int, Meta(ge=1)]
+    max_time_s: Annotated[float, Meta(ge=1.0)] = 3600.0
+
+
+class _Arena(Section):
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+
+    def __post_init__(self) -> None:
+        ok = self.x_min < self.x_max and self.y_min < self.y_max
+        check(ok, "", "x_min < x_max and y_min < y_max", tomlconf.to_table(self))
+
+
+class _Lamp(Section):
+    x: float
+    y: float
+    intensity: NonNegative  # counts at 1 m on axis
+
+
+class _Circle(Section, tag="circle", tag_field="kind"):
+    x: float
+    y: float
+    radius: Size
+
+
+class _Box(Section, tag="box", tag_field="kind"):
+    x: float
+    y: float
+    length: Size
+    width: Size
+    yaw_deg: Annotated[float, Meta(ge=-360.0, le=360.0)] = 0.0
+
+
+class _Wall(Section, tag="wall", tag_field="kind"):
+    x1: float
+    y1: float
+    x2: float
+    y2: float
+    transparent: bool = False
+
+
+class _Battery(Section):
+    initial_charge: Fraction
+
+
+_SHAPES: dict[type, type] = {_Circle: Circle, _Box: Box, _Wall: Wall}
+
+
+class _MissionFile(Section):
+    """A mission file as written (docs/interfaces.md §4)."""
+
+    name: Annotated[str, Meta(min_length=1)]
+    environment: str | dict[str, Any]  # an embedded terrain's name, or a table (with `base`)
+    arena: _Arena
+    lamps: Annotated[list[_Lamp], Meta(min_length=1)]
+    start: StartPose
+    goal: Goal
+    limits: Limits
+    description: str = ""
+    obstacles: list[_Circle | _Box | _Wall] = msgspec.field(default_factory=list)
+    battery: _Battery | None = None
+
+    def __post_init__(self) -> None:
+        a = self.arena
+        for i, lamp in enumerate(self.lamps):
+            inside = a.x_min < lamp.x < a.x_max and a.y_min < lamp.y < a.y_max
+            check(inside, f"lamps[{i}]", "a lamp inside the arena", tomlconf.to_table(lamp))
+        # the rover must start free, or the first tick would count a contact
+        clear = not self.world([]).collides(self.start.x, self.start.y, 0.05)
+        expected = "a pose clear of obstacles and inside the arena"
+        check(clear, "start", expected, tomlconf.to_table(self.start))
+
+    def world(self, lamps: list[Lamp]) -> World:
+        obstacles = [_SHAPES[type(o)](**msgspec.structs.asdict(o)) for o in self.obstacles]
+        return World(Arena(**msgspec.structs.asdict(self.arena)), obstacles, lamps)
 
 
 @dataclass(frozen=True)
@@ -72,194 +150,41 @@ class Mission:
         return World(self.arena, list(self.obstacles), list(self.lamps))
 
 
-_MISSION_KEYS = {
-    "name",
-    "description",
-    "environment",
-    "arena",
-    "lamps",
-    "obstacles",
-    "start",
-    "goal",
-    "limits",
-    "battery",
-}
-
-
-class _Reader:
-    """Field access that knows which file and field it is reading, for the error text."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, field: str, expected: str, got: Any) -> MissionError:
-        return MissionError(f"{self.source}: field '{field}': expected {expected}, got {got!r}")
-
-    def table(self, parent: dict[str, Any], key: str, field: str) -> dict[str, Any]:
-        if key not in parent:
-            raise MissionError(f"{self.source}: missing table [{field}]")
-        value = parent[key]
-        if not isinstance(value, dict):
-            raise self.fail(field, "a table", value)
-        return value
-
-    def number(
-        self,
-        t: dict[str, Any],
-        key: str,
-        field: str,
-        lo: float = -math.inf,
-        hi: float = math.inf,
-        default: float | None = None,
-    ) -> float:
-        if key not in t:
-            if default is not None:
-                return default
-            raise MissionError(f"{self.source}: missing field '{field}.{key}'")
-        v = t[key]
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self.fail(f"{field}.{key}", "a number", v)
-        if not lo <= v <= hi:
-            raise self.fail(f"{field}.{key}", f"a number in [{lo}, {hi}]", v)
-        return float(v)
-
-    def keys(self, t: dict[str, Any], allowed: set[str], field: str) -> None:
-        unknown = sorted(set(t) - allowed)
-        if unknown:
-            raise MissionError(
-                f"{self.source}: field '{field}': unknown key(s) {unknown}; "
-                f"expected some of {sorted(allowed)}"
-            )
-
-
-def _environment(r: _Reader, raw: Any) -> Terrain:
+def _terrain(source: str, env: str | dict[str, Any]) -> Terrain:
+    """The mission's `environment`: an embedded name, or a table laid on its `base`."""
     try:
-        if isinstance(raw, str):
-            return load_environment(raw)
-        if isinstance(raw, dict):
-            table = dict(raw)
-            base = table.pop("base", None)
-            if base is not None:
-                if not isinstance(base, str):
-                    raise r.fail("environment.base", "an embedded environment name", base)
-                merged = load_environment(base).__dict__ | table
-                return terrain_from_table(merged, f"{r.source}: environment")
-            return terrain_from_table(table, f"{r.source}: environment")
+        if isinstance(env, str):
+            return load_environment(env)
+        layers = [(source, {k: v for k, v in env.items() if k != "base"})]
+        base = env.get("base")
+        if base is not None:
+            if not isinstance(base, str):
+                raise EnvironmentError_(
+                    f"environment.base: expected an embedded environment name, got {base!r}"
+                )
+            layers.insert(0, (f"{base}.toml", environment_table(base)))
+        return tomlconf.build(Terrain, layers, MissionError, root="environment")
     except EnvironmentError_ as exc:
-        raise MissionError(f"{r.source}: field 'environment': {exc}") from exc
-    raise r.fail("environment", "an environment name or a table", raw)
-
-
-def _obstacle(r: _Reader, raw: Any, field: str) -> Obstacle:
-    if not isinstance(raw, dict):
-        raise r.fail(field, "a table", raw)
-    kind = raw.get("kind")
-    if kind == "circle":
-        r.keys(raw, {"kind", "x", "y", "radius"}, field)
-        return Circle(
-            r.number(raw, "x", field),
-            r.number(raw, "y", field),
-            r.number(raw, "radius", field, 0.01),
-        )
-    if kind == "box":
-        r.keys(raw, {"kind", "x", "y", "length", "width", "yaw_deg"}, field)
-        return Box(
-            r.number(raw, "x", field),
-            r.number(raw, "y", field),
-            r.number(raw, "length", field, 0.01),
-            r.number(raw, "width", field, 0.01),
-            r.number(raw, "yaw_deg", field, -360.0, 360.0, default=0.0),
-        )
-    if kind == "wall":
-        r.keys(raw, {"kind", "x1", "y1", "x2", "y2", "transparent"}, field)
-        transparent = raw.get("transparent", False)
-        if not isinstance(transparent, bool):
-            raise r.fail(f"{field}.transparent", "true or false", transparent)
-        x1, y1, x2, y2 = (r.number(raw, k, field) for k in ("x1", "y1", "x2", "y2"))
-        return Wall(x1, y1, x2, y2, transparent)
-    raise r.fail(f"{field}.kind", "'circle', 'box' or 'wall'", kind)
+        raise MissionError(f"{source}: {exc}") from None
 
 
 def parse_mission(data: dict[str, Any], source: str) -> Mission:
     """Validate a parsed mission table; `source` names it in errors."""
-    r = _Reader(source)
-    r.keys(data, _MISSION_KEYS, "(top level)")
-    name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise r.fail("name", "a non-empty string", name)
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise r.fail("description", "a string", description)
-    if "environment" not in data:
-        raise MissionError(f"{source}: missing field 'environment'")
-    terrain = _environment(r, data["environment"])
-
-    a = r.table(data, "arena", "arena")
-    r.keys(a, {"x_min", "x_max", "y_min", "y_max"}, "arena")
-    arena = Arena(*(r.number(a, k, "arena") for k in ("x_min", "x_max", "y_min", "y_max")))
-    if arena.x_max <= arena.x_min or arena.y_max <= arena.y_min:
-        raise r.fail("arena", "x_min < x_max and y_min < y_max", a)
-
-    raw_lamps = data.get("lamps")
-    if not isinstance(raw_lamps, list) or not raw_lamps:
-        raise r.fail("lamps", "a non-empty array of tables [[lamps]]", raw_lamps)
-    lamps = []
-    for i, lt in enumerate(raw_lamps):
-        f = f"lamps[{i}]"
-        if not isinstance(lt, dict):
-            raise r.fail(f, "a table", lt)
-        r.keys(lt, {"x", "y", "intensity"}, f)
-        lamp = Lamp(r.number(lt, "x", f), r.number(lt, "y", f), r.number(lt, "intensity", f, 0.0))
-        if not (arena.x_min < lamp.x < arena.x_max and arena.y_min < lamp.y < arena.y_max):
-            raise r.fail(f, "a lamp inside the arena", lt)
-        lamps.append(lamp)
-
-    raw_obs = data.get("obstacles", [])
-    if not isinstance(raw_obs, list):
-        raise r.fail("obstacles", "an array of tables [[obstacles]]", raw_obs)
-    obstacles = [_obstacle(r, ob, f"obstacles[{i}]") for i, ob in enumerate(raw_obs)]
-
-    s = r.table(data, "start", "start")
-    r.keys(s, {"x", "y", "heading_deg"}, "start")
-    start = StartPose(
-        r.number(s, "x", "start"),
-        r.number(s, "y", "start"),
-        r.number(s, "heading_deg", "start", 0.0, 360.0),
-    )
-    g = r.table(data, "goal", "goal")
-    r.keys(g, {"light_threshold", "radius_m"}, "goal")
-    goal = Goal(
-        r.number(g, "light_threshold", "goal", 0.0, 1023.0), r.number(g, "radius_m", "goal", 0.01)
-    )
-    lim = r.table(data, "limits", "limits")
-    r.keys(lim, {"max_updates", "max_time_s"}, "limits")
-    max_updates = lim.get("max_updates")
-    if isinstance(max_updates, bool) or not isinstance(max_updates, int) or max_updates < 1:
-        raise r.fail("limits.max_updates", "a positive integer", max_updates)
-    limits = Limits(max_updates, r.number(lim, "max_time_s", "limits", 1.0, default=3600.0))
-
-    charge = None
-    if "battery" in data:
-        b = r.table(data, "battery", "battery")
-        r.keys(b, {"initial_charge"}, "battery")
-        charge = r.number(b, "initial_charge", "battery", 0.0, 1.0)
-    mission = Mission(
-        name=name,
-        description=description,
+    f = tomlconf.build(_MissionFile, [(source, data)], MissionError)
+    world = f.world([Lamp(**msgspec.structs.asdict(lamp)) for lamp in f.lamps])
+    return Mission(
+        name=f.name,
+        description=f.description,
         source=source,
-        environment=terrain,
-        arena=arena,
-        lamps=tuple(lamps),
-        obstacles=tuple(obstacles),
-        start=start,
-        goal=goal,
-        limits=limits,
-        battery_initial_charge=charge,
+        environment=_terrain(source, f.environment),
+        arena=world.arena,
+        lamps=tuple(world.lamps),
+        obstacles=tuple(world.obstacles),
+        start=f.start,
+        goal=f.goal,
+        limits=f.limits,
+        battery_initial_charge=None if f.battery is None else f.battery.initial_charge,
     )
-    # the rover must start free, or the first tick would count a contact
-    if mission.build_world().collides(start.x, start.y, 0.05):
-        raise r.fail("start", "a pose clear of obstacles and inside the arena", s)
-    return mission
 
 
 def _embedded_folder() -> Any:
@@ -276,17 +201,12 @@ def load_mission(name_or_path: str | Path) -> Mission:
     text_name = str(name_or_path)
     res = _embedded_folder().joinpath(f"{text_name}.toml")
     if "/" not in text_name and not text_name.endswith(".toml") and res.is_file():
-        source, text = f"{text_name}.toml (embedded)", res.read_text(encoding="utf-8")
-    else:
-        path = Path(name_or_path)
-        if not path.is_file():
-            raise MissionError(
-                f"{text_name}: no such mission file, and not an embedded mission; "
-                f"expected a path or one of {list_missions()}"
-            )
-        source, text = str(path), path.read_text(encoding="utf-8")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise MissionError(f"{source}: not valid TOML ({exc})") from exc
-    return parse_mission(data, source)
+        table = tomlconf.packaged("sitl", f"missions/{text_name}.toml")
+        return parse_mission(table, f"{text_name}.toml (embedded)")
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise MissionError(
+            f"{text_name}: no such mission file, and not an embedded mission; "
+            f"expected a path or one of {list_missions()}"
+        )
+    return parse_mission(tomlconf.read(path, MissionError), str(path))

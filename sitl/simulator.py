@@ -9,7 +9,6 @@ given seed and the same client bytes give the same run, bit for bit.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 import random
 from dataclasses import dataclass
@@ -85,7 +84,7 @@ class Simulator:
         self.head = Head(cfg.head)
         battery = cfg.battery
         if mission.battery_initial_charge is not None:
-            battery = dataclasses.replace(battery, initial_charge=mission.battery_initial_charge)
+            battery = battery.replace(initial_charge=mission.battery_initial_charge)
         self.battery = Battery(battery)
         self.light_sensor = LightSensor(cfg.light_sensor)
         self.range_sensor = Rangefinder(cfg.rangefinder)

@@ -8,10 +8,10 @@ behaviour give the same bytes, bit for bit.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
+import tomlconf
 from sitl.config import ConfigError, FaultsSection, SimConfig, load_config
 from sitl.link import Link
 from sitl.missions import Mission, load_mission
@@ -125,10 +125,5 @@ class VirtualSitl:
 def _faults(base: FaultsSection, changes: FaultsSection | dict[str, float]) -> FaultsSection:
     if isinstance(changes, FaultsSection):
         return changes
-    names = {f.name for f in dataclasses.fields(FaultsSection)}
-    unknown = sorted(set(changes) - names)
-    if unknown:
-        raise ConfigError(f"faults: unknown key(s) {unknown}; expected some of {sorted(names)}")
-    merged = dataclasses.asdict(base) | {k: float(v) for k, v in changes.items()}
-    # re-validate through the loader's rules (probabilities in [0, 1])
-    return load_config(overrides={"faults": merged}).faults
+    layers = [("", tomlconf.to_table(base)), ("", changes)]
+    return tomlconf.build(FaultsSection, layers, ConfigError, root="faults")

@@ -207,7 +207,7 @@ def test_unreachable_vehicle_and_bad_config_are_one_line_errors(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 2
     assert proc.stderr.strip() == (
-        f"humaq companion: {bad}: field 'head.servo': expected an integer, got 'x'"
+        f"humaq companion: {bad}: head.servo: expected an integer, got 'x'"
     )
 
 

@@ -81,14 +81,14 @@ def bad_files(workdir: Path) -> list[BadFile]:
         p.write_text(text)
         out.append(BadFile("mission", case, _error(lambda: load_mission(p)), wanted, p))
 
-    mission("a missing table", base.split("[goal]")[0], "[goal]", "missing")
+    mission("a missing table", base.split("[goal]")[0], "goal: missing (expected a table)")
     mission(
         "a number as text", base.replace("x = 0.0", 'x = "zero"', 1), "start.x", "expected a number"
     )
     mission("a threshold out of range", base.replace("light_threshold = 600.0",
-            "light_threshold = -5.0"), "goal.light_threshold", "expected a number in")  # fmt: skip
-    mission("a misspelt key", base.replace("x_min = -1.0", "x_mn = -1.0"), "arena", "x_mn",
-            "expected some of")  # fmt: skip
+            "light_threshold = -5.0"), "goal.light_threshold", "a number >= 0.0")  # fmt: skip
+    mission("a misspelt key", base.replace("x_min = -1.0", "x_mn = -1.0"), "arena.x_mn",
+            "unknown key (known: x_min, x_max")  # fmt: skip
     mission("an unknown environment", base.replace('environment = "indoor"',
             'environment = "moon"'), "environment", "expected one of")  # fmt: skip
     mission("an unknown obstacle kind", base.replace('kind = "box"', 'kind = "cone"'),
@@ -98,7 +98,7 @@ def bad_files(workdir: Path) -> list[BadFile]:
     p.write_text(base.replace("radius = 0.25", "radius = -1"))
     out.append(BadFile("mission", "through `humaq sitl --mission`", _cli(sitl_cli.main,
                ["--mission", str(p), "--listen", "tcp:127.0.0.1:0"]),
-               ("obstacles[1].radius", "expected a number in"), p))  # fmt: skip
+               ("obstacles[1].radius", "expected a number >= 0.01, got -1"), p))  # fmt: skip
 
     def config(case: str, text: str, *wanted: str, via_cli: bool = False) -> None:
         p = workdir / f"companion-{len(out)}.toml"
@@ -110,19 +110,21 @@ def bad_files(workdir: Path) -> list[BadFile]:
         out.append(BadFile("companion config", case, msg, wanted, p))
 
     config("a wrong type", "[head]\nservo = 'nine'\n", "head.servo", "expected an integer")
-    config("an unknown field", "[link]\nurll = 'tcp:x:1'\n", "link.urll", "known here")
+    config(
+        "an unknown field", "[link]\nurll = 'tcp:x:1'\n", "link.urll", "unknown key (known: url, "
+    )
     config("a choice not offered", "[steering]\nmethod = 'yaw'\n", "steering.method",
            "expected one of")  # fmt: skip
     config("a rate the autopilot would time out", "[steering]\nkeepalive_hz = 0.5\n",
-           "steering.keepalive_hz", "expected 2..10 Hz")  # fmt: skip
+           "steering.keepalive_hz", "expected a number >= 2.0")  # fmt: skip
     config("seven PWM values for eight sectors", "[head]\npwm_us = [1000, 1125, 1250, 1375, "
-           "1500, 1625, 1750]\n", "head.pwm_us", "expected 8 PWM values")  # fmt: skip
+           "1500, 1625, 1750]\n", "head.pwm_us", "expected a list of length >= 8")  # fmt: skip
     config("the GCS's sysid", "[identity]\nsysid = 255\n", "identity", "not 255")
     config("not TOML", "[run\n", "not valid TOML")
     config("a bad [humaq] value, through `humaq companion`", "[humaq.weights]\ngoal = 'x'\n",
            "humaq.weights.goal", "expected a number", via_cli=True)  # fmt: skip
     config("a wrong type, through `humaq companion`", "[run]\nseed = -1\n", "run.seed",
-           "expected >= 0", via_cli=True)  # fmt: skip
+           "expected an integer >= 0", via_cli=True)  # fmt: skip
 
     def sim_config(case: str, text: str, *wanted: str) -> None:
         p = workdir / f"sitl-{len(out)}.toml"
@@ -130,7 +132,7 @@ def bad_files(workdir: Path) -> list[BadFile]:
         out.append(BadFile("simulator config", case, _error(lambda: load_sim_config(p)), wanted, p))
 
     sim_config("a probability above 1", "[faults]\ndrop_in = 2.0\n", "faults.drop_in",
-               "expected a probability")  # fmt: skip
+               "expected a number <= 1.0, got 2.0")  # fmt: skip
     sim_config("an unknown frame", "[rover]\nframe = 'tank'\n", "rover.frame", "expected")
     sim_config("a number as text", "[rover]\nmax_speed_mps = 'fast'\n", "rover.max_speed_mps",
                "expected")  # fmt: skip

@@ -80,7 +80,7 @@ def test_fault_and_prearm_options(sitl_server):
         (["--param", "SERVO9_FUNCTION"], "expected NAME=VALUE"),
         (["--param", "NO_SUCH=1"], "not a parameter"),
         (["--listen", "udp:127.0.0.1:5760"], "expected tcp:HOST:PORT"),
-        (["--fault-drop", "2"], "probability"),
+        (["--fault-drop", "2"], "faults.drop_out: expected a number <= 1.0, got 2.0"),
         (["--set", "rover.frame=tank"], "rover.frame"),
         (["--fault-outage", "5"], "START:DURATION"),
     ],

@@ -113,14 +113,44 @@ def test_mission_file_by_path_with_environment_override(tmp_path):
 @pytest.mark.parametrize(
     ("change", "field", "expected"),
     [
-        (("radius = 0.3", 'radius = "big"'), "obstacles[0].radius", "a number"),
-        (('kind = "circle"', 'kind = "blob"'), "obstacles[0].kind", "'circle', 'box' or 'wall'"),
-        (("max_updates = 50", "max_updates = 0"), "limits.max_updates", "a positive integer"),
-        (("heading_deg = 0.0", "heading_deg = 400.0"), "start.heading_deg", "[0.0, 360.0]"),
-        (("x = 4.0\ny = 0.0\nintensity", "x = 40.0\ny = 0.0\nintensity"), "lamps[0]", "inside"),
-        (("light_threshold = 600.0", "light_threshold = 600.0\ncolour = 1"), "goal", "unknown"),
-        (('environment = "indoor"', 'environment = "moon"'), "environment", "one of"),
-        (("x = 0.0\ny = 0.0\nheading", "x = 2.0\ny = 1.0\nheading"), "start", "clear of"),
+        (("radius = 0.3", 'radius = "big"'), "obstacles[0].radius", "expected a number, got 'big'"),
+        (
+            ('kind = "circle"', 'kind = "blob"'),
+            "obstacles[0].kind",
+            "one of 'circle', 'box', 'wall', got 'blob'",
+        ),
+        (
+            ("max_updates = 50", "max_updates = 0"),
+            "limits.max_updates",
+            "expected an integer >= 1, got 0",
+        ),
+        (
+            ("heading_deg = 0.0", "heading_deg = 400.0"),
+            "start.heading_deg",
+            "expected a number <= 360.0, got 400.0",
+        ),
+        (
+            ("x = 4.0\ny = 0.0\nintensity", "x = 40.0\ny = 0.0\nintensity"),
+            "lamps[0]",
+            "expected a lamp inside the arena, got {'x': 40.0",
+        ),
+        (
+            ("light_threshold = 600.0", "light_threshold = 600.0\ncolour = 1"),
+            "goal.colour",
+            "unknown key (known: light_threshold, radius_m)",
+        ),
+        (('environment = "indoor"', 'environment = "moon"'), "environment", "one of 'concrete', "),
+        (
+            ('environment = "indoor"', 'environment = {base = "indoor", traction = 3}'),
+            "environment.traction",
+            "expected a number <= 1.0, got 3",
+        ),
+        (('kind = "circle"', 'kinds = "circle"'), "obstacles[0].kind", "missing (expected one of"),
+        (
+            ("x = 0.0\ny = 0.0\nheading", "x = 2.0\ny = 1.0\nheading"),
+            "start",
+            "expected a pose clear of obstacles",
+        ),
     ],
 )
 def test_mission_errors_name_file_field_and_expectation(tmp_path, change, field, expected):
@@ -132,7 +162,7 @@ def test_mission_errors_name_file_field_and_expectation(tmp_path, change, field,
 
 
 def test_mission_missing_table_bad_toml_and_unknown_name(tmp_path):
-    with pytest.raises(MissionError, match=r"missing table \[goal\]"):
+    with pytest.raises(MissionError, match=r"goal: missing \(expected a table\)"):
         load_mission(write(tmp_path, GOOD.split("[goal]")[0]))
     with pytest.raises(MissionError, match="not valid TOML"):
         load_mission(write(tmp_path, "name = "))
@@ -145,15 +175,18 @@ def test_config_overrides_and_errors(tmp_path):
     assert cfg.rover.frame == "ackermann" and cfg.params["WP_SPEED"] == 3.0
     with pytest.raises(ConfigError, match=r"rover\.frame"):
         load_config(overrides={"rover": {"frame": "tank"}})
-    with pytest.raises(ConfigError, match="unknown section or key"):
+    with pytest.raises(ConfigError, match=r"rover\.wheels: unknown key \(known: frame, "):
         load_config(overrides={"rover": {"wheels": 6}})
-    with pytest.raises(ConfigError, match=r"sim\.tick_s: expected float"):
+    with pytest.raises(ConfigError, match=r"sim\.tick_s: expected a number, got 'fast'"):
         load_config(overrides={"sim": {"tick_s": "fast"}})
-    with pytest.raises(ConfigError, match="64 hex digits"):
+    with pytest.raises(ConfigError, match=r"signing\.key_hex: expected 64 hex digits"):
         load_config(overrides={"signing": {"key_hex": "abc"}})
     bad = tmp_path / "c.toml"
     bad.write_text("[battery]\nocv_curve = [[0.5, 3.0], [0.1, 4.0]]\n")
-    with pytest.raises(ConfigError, match="increasing x"):
+    with pytest.raises(
+        ConfigError,
+        match=r"battery\.ocv_curve: expected strictly increasing values, got \[0\.5, 0\.1\]",
+    ):
         load_config(bad)
 
 
@@ -164,8 +197,12 @@ def test_a_mission_may_start_on_a_part_used_pack(tmp_path):
     assert load_mission("indoor").battery_initial_charge is None
     assert VirtualSitl("indoor").sim.battery.charge == pytest.approx(1.0)
     bad = write(tmp_path, GOOD + "[battery]\ninitial_charge = 1.5\n")
-    with pytest.raises(MissionError, match=r"battery.initial_charge.*\[0.0, 1.0\].*1.5"):
+    with pytest.raises(
+        MissionError, match=r"battery.initial_charge: expected a number <= 1.0, got 1.5"
+    ):
         load_mission(bad)
     unknown = write(tmp_path, GOOD + "[battery]\ncapacity = 3\n")
-    with pytest.raises(MissionError, match=r"battery"):
+    with pytest.raises(
+        MissionError, match=r"battery.capacity: unknown key \(known: initial_charge\)"
+    ):
         load_mission(unknown)

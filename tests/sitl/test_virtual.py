@@ -232,9 +232,9 @@ def test_params_and_faults_through_the_constructor():
     assert c.got == []  # every outgoing packet dropped
     with pytest.raises(ConfigError, match="SERVO99_FUNCTION"):
         VirtualSitl("indoor", params={"SERVO99_FUNCTION": 1.0})
-    with pytest.raises(ConfigError, match="probability"):
+    with pytest.raises(ConfigError, match=r"faults\.drop_in: expected a number <= 1\.0, got 1\.5"):
         VirtualSitl("indoor", faults={"drop_in": 1.5})
-    with pytest.raises(ConfigError, match="unknown key"):
+    with pytest.raises(ConfigError, match=r"faults\.loss: unknown key \(known: drop_out, "):
         VirtualSitl("indoor", faults={"loss": 0.5})
 
 

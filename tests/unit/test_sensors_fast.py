@@ -3,7 +3,6 @@ same objects, same counters): the plain forms are written out here as the refere
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -158,7 +157,7 @@ class _FakeNamed:
 @pytest.mark.parametrize("our_name", ["LIGHT", "L", "LIGHT\x00", ""])
 def test_light_equals_the_plain_form(our_name):
     base = load_config().sensors.light
-    config = dataclasses.replace(base, name=our_name)
+    config = base.replace(name=our_name)
     light = NamedValueFloatLight(config)
     counts = {"other_names": 0, "rejected": 0}
     names: list[str | bytes] = ["LIGHT", "LIGHT\x00\x00", b"LIGHT", b"LIGHT\x00", "L", "LIGHTS"]
