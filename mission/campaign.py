@@ -14,10 +14,10 @@ key, so every method meets the same worlds and starts from the same random table
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import sys
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
+import tomlconf
 from mission.runner import RunResult, read_results, write_results
 
 if TYPE_CHECKING:
@@ -44,40 +45,30 @@ class CampaignError(ValueError):
 
 # --- settings -----------------------------------------------------------------------------
 
+DEFAULTS = ("mission", "defaults.toml")
+OPEN_TABLES = ("core", "humaq")  # the learning core's overrides: its own loader checks them
 
-def _merge(base: dict[str, Any], extra: dict[str, Any], where: str) -> None:
-    for key, value in extra.items():
-        path = f"{where}.{key}" if where else key
-        if key not in base:
-            raise CampaignError(f"{path}: unknown key (known: {sorted(base)})")
-        if isinstance(base[key], dict) and key not in ("humaq", "core"):
-            if not isinstance(value, dict):
-                raise CampaignError(f"{path}: expected a table, got {value!r}")
-            _merge(base[key], value, path)
-        else:
-            base[key] = value
+
+@functools.cache
+def _schema() -> Any:
+    return tomlconf.schema_of(tomlconf.packaged(*DEFAULTS), OPEN_TABLES)
 
 
 def default_settings() -> dict[str, Any]:
     """The parsed mission/defaults.toml."""
-    text = resources.files("mission").joinpath("defaults.toml").read_text(encoding="utf-8")
-    return tomllib.loads(text)
+    return tomlconf.packaged(*DEFAULTS)
 
 
 def load_settings(path: Path | None = None) -> dict[str, Any]:
-    """Defaults with an optional user file laid on top (same keys; unknown keys are errors)."""
-    settings = default_settings()
+    """Defaults with an optional user file laid on top (the same keys, each of its default's
+    type; unknown keys are errors), as plain tables."""
+    layers = [("/".join(DEFAULTS), default_settings())]
     if path is not None:
-        try:
-            user = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise CampaignError(f"{path}: cannot read campaign settings: {exc}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise CampaignError(f"{path}: not valid TOML: {exc}") from exc
-        try:
-            _merge(settings, user, "")
-        except CampaignError as exc:
-            raise CampaignError(f"{path}: {exc}") from exc
+        layers.append((str(path), tomlconf.read(path, CampaignError)))
+    settings = tomlconf.to_table(tomlconf.build(_schema(), layers, CampaignError))
+    confidence = settings["campaign"]["confidence"]
+    if not 0.0 < confidence < 1.0:
+        raise CampaignError(f"{path}: campaign.confidence: expected 0 < c < 1, got {confidence!r}")
     return settings
 
 
@@ -272,9 +263,9 @@ class CampaignPlan:
     def method_settings(self, method: str) -> dict[str, Any]:
         """[methods.NAME] with the campaign-wide [core] overrides under its own `humaq`."""
         settings = copy.deepcopy(self.settings["methods"].get(method, {}))
-        core = copy.deepcopy(self.settings.get("core", {}))
-        _deep_update(core, settings.get("humaq") or {})
-        settings["humaq"] = core
+        settings["humaq"] = tomlconf.merge(
+            self.settings.get("core", {}), settings.get("humaq") or {}
+        )
         return settings
 
     def specs(self) -> list[TrialSpec]:
@@ -305,14 +296,6 @@ def defaults_digest() -> str:
                           ("companion.humaq", "defaults.toml")):  # fmt: skip
         h.update(resources.files(package).joinpath(name).read_bytes())
     return h.hexdigest()
-
-
-def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> None:
-    for key, value in extra.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _deep_update(base[key], value)
-        else:
-            base[key] = value
 
 
 def _safe_name(mission: str) -> str:

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomlconf
 from companion.config import CompanionConfig, load_config, with_overrides
 from companion.controller import INTERRUPTED, run_mission
 from companion.humaq.types import Observation, Policy, UpdateRecord
@@ -146,17 +147,6 @@ def companion_config_for(
     return with_overrides(config, extra) if extra else config
 
 
-def _overlay(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    """`over` laid on `base` table by table (neither is changed)."""
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _overlay(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 def run_once(
     *,
     mission: str | Mission,
@@ -184,7 +174,7 @@ def run_once(
     time_limit = min(
         m.limits.max_time_s, float(settings.get("max_sim_time_s", m.limits.max_time_s))
     )
-    sim_config = _overlay(RUNNER_SIM_CONFIG, settings.get("sim") or {})
+    sim_config = tomlconf.merge(RUNNER_SIM_CONFIG, settings.get("sim") or {})
     sim = VirtualSitl(m, seed=int(sim_seed), config=sim_config)
     core = sim.sim  # read directly by the callbacks below, polled after every message
     link = VirtualLink(sim.connect())

@@ -299,13 +299,18 @@ def test_method_agents_on_the_env_repeat_the_campaigns_runs(method):
 
 
 def test_bad_settings_are_clear_errors(tmp_path):
-    with pytest.raises(GymConfigError, match=r"env.reward expected one of .*got 'dense'"):
+    with pytest.raises(GymConfigError, match=r"env\.reward: expected one of 'goal', .*got 'dense'"):
         HumaqRoverEnv(reward="dense")
-    with pytest.raises(GymConfigError, match="goal 'truth' needs the in-process simulator"):
+    with pytest.raises(
+        GymConfigError,
+        match=r"env\.goal: expected 'light' or 'auto' over a link \('truth' needs the in-process",
+    ):
         HumaqRoverEnv(link="tcp:127.0.0.1:9", goal="truth")
     bad = tmp_path / "gym.toml"
     bad.write_text("[env]\nspeed = 3\n")
-    with pytest.raises(GymConfigError, match=rf"{bad}: unknown setting 'env.speed'"):
+    with pytest.raises(
+        GymConfigError, match=rf"{bad}: env\.speed: unknown key \(known: mission, link, "
+    ):
         HumaqRoverEnv(config=bad)
     env = HumaqRoverEnv()
     try:

@@ -77,6 +77,8 @@ def test_sb3_example_trains_and_plots_when_the_extra_is_installed(tmp_path):
 def test_example_settings_reject_unknown_keys(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[q_learning]\nlambda = 0.5\n")
-    with pytest.raises(ExampleConfigError, match=r"\[q_learning\] unknown key\(s\) \['lambda'\]"):
+    with pytest.raises(
+        ExampleConfigError, match=r"q_learning\.lambda: unknown key \(known: alpha, gamma, "
+    ):
         load_example_config(bad)
     assert load_example_config()["compare"]["mission"] == "indoor"

@@ -6,34 +6,27 @@ python -m mission.gym.examples.sb3 --out out/gym-sb3   # Stable-Baselines3 (the 
 
 from __future__ import annotations
 
-import copy
-import tomllib
-from importlib import resources
+import functools
 from pathlib import Path
 from typing import Any
 
+import tomlconf
 
-class ExampleConfigError(ValueError):
+DEFAULTS = (__name__, "compare.toml")
+
+
+class ExampleConfigError(tomlconf.ConfigError):
     """The examples' settings file has an unknown key or cannot be read."""
+
+
+@functools.cache
+def _schema() -> Any:
+    return tomlconf.schema_of(tomlconf.packaged(*DEFAULTS), ("env",))  # [env]: gymnasium.make's
 
 
 def load_example_config(path: str | Path | None = None) -> dict[str, Any]:
     """compare.toml's defaults with an optional user file on top (unknown keys are errors)."""
-    text = resources.files(__name__).joinpath("compare.toml").read_text(encoding="utf-8")
-    settings = tomllib.loads(text)
-    if path is None:
-        return settings
-    try:
-        user = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ExampleConfigError(f"{path}: cannot read the example's settings: {exc}") from exc
-    for table, values in user.items():
-        if table not in settings or not isinstance(values, dict):
-            raise ExampleConfigError(f"{path}: unknown table [{table}] (known: {sorted(settings)})")
-        unknown = sorted(set(values) - set(settings[table])) if table != "env" else []
-        if unknown:
-            raise ExampleConfigError(
-                f"{path}: [{table}] unknown key(s) {unknown} (known: {sorted(settings[table])})"
-            )
-        settings[table].update(copy.deepcopy(values))
-    return settings
+    layers = [("compare.toml", tomlconf.packaged(*DEFAULTS))]
+    if path is not None:
+        layers.append((str(path), tomlconf.read(path, ExampleConfigError)))
+    return tomlconf.to_table(tomlconf.build(_schema(), layers, ExampleConfigError))
