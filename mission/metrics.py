@@ -28,15 +28,6 @@ if TYPE_CHECKING:
     from mission.runner import RunResult
 
 
-def t_quantile_two_sided(confidence: float, df: int) -> float:
-    """The t with P(|T| < t) = confidence: the half-width multiplier of a t-interval."""
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    if df < 1 or int(df) != df:
-        raise ValueError(f"degrees of freedom must be a positive integer, got {df!r}")
-    return float(stats.t.ppf(0.5 + confidence / 2.0, int(df)))
-
-
 @dataclass(frozen=True)
 class Interval:
     """A sample mean with the half-width of its t-interval (NaN when n < 2: undefined)."""
@@ -81,7 +72,7 @@ def mean_interval(values: Sequence[float], confidence: float = 0.95) -> Interval
     if n == 1:
         return Interval(mean, math.nan, 1)
     sem = float(data.std(ddof=1)) / math.sqrt(n)
-    return Interval(mean, t_quantile_two_sided(confidence, n - 1) * sem, n)
+    return Interval(mean, float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sem, n)
 
 
 def intervals_apart(a: Interval, b: Interval) -> bool:

@@ -14,28 +14,7 @@ from mission.metrics import (
     mean_interval,
     q_change,
     success_rate,
-    t_quantile_two_sided,
 )
-
-
-@pytest.mark.parametrize(
-    ("df", "expected"),
-    # published two-sided 95% t quantiles (t_{0.975, df})
-    [(1, 12.7062), (2, 4.3027), (3, 3.1824), (4, 2.7764), (9, 2.2622), (19, 2.0930), (30, 2.0423)],
-)
-def test_t_quantile_matches_published_table(df: int, expected: float) -> None:
-    assert t_quantile_two_sided(0.95, df) == pytest.approx(expected, abs=1e-4)
-
-
-def test_t_quantile_at_99_percent() -> None:
-    assert t_quantile_two_sided(0.99, 10) == pytest.approx(3.1693, abs=1e-4)
-
-
-def test_t_quantile_rejects_bad_input() -> None:
-    with pytest.raises(ValueError, match="confidence"):
-        t_quantile_two_sided(1.5, 3)
-    with pytest.raises(ValueError, match="degrees of freedom"):
-        t_quantile_two_sided(0.95, 0)
 
 
 def test_mean_interval_hand_computed() -> None:
