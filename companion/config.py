@@ -211,26 +211,22 @@ def default_table() -> dict[str, Any]:
     return tomlconf.packaged(*DEFAULTS)
 
 
-def _build(layers: list[tomlconf.Layer], source: str) -> CompanionConfig:
-    tables = tomlconf.build(CompanionTables, layers, ConfigError)
-    return CompanionConfig(**msgspec.structs.asdict(tables), source=source)
-
-
 def load_config(
     path: str | Path | None = None, overrides: dict[str, Any] | None = None
 ) -> CompanionConfig:
     """Defaults, overlaid by the TOML file at `path`, overlaid by `overrides` (nested dict)."""
-    layers = [("/".join(DEFAULTS), default_table())]
-    if path is not None:
-        layers.append((str(path), tomlconf.read(path, ConfigError)))
-    if overrides:
-        layers.append(("overrides", overrides))
-    return _build(layers, "defaults" if path is None else str(path))
+    tables = tomlconf.load(CompanionTables, DEFAULTS, path, overrides, ConfigError)
+    return _with_source(tables, "defaults" if path is None else str(path))
 
 
 def with_overrides(cfg: CompanionConfig, overrides: dict[str, Any]) -> CompanionConfig:
     """A copy of `cfg` with nested `overrides` applied (e.g. the mission's goal threshold)."""
-    return _build([(cfg.source, to_table(cfg)), ("overrides", overrides)], cfg.source)
+    layers = [(cfg.source, to_table(cfg)), ("overrides", overrides)]
+    return _with_source(tomlconf.build(CompanionTables, layers, ConfigError), cfg.source)
+
+
+def _with_source(tables: CompanionTables, source: str) -> CompanionConfig:
+    return CompanionConfig(**msgspec.structs.asdict(tables), source=source)
 
 
 def to_table(cfg: CompanionConfig) -> dict[str, Any]:

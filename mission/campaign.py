@@ -62,10 +62,7 @@ def default_settings() -> dict[str, Any]:
 def load_settings(path: Path | None = None) -> dict[str, Any]:
     """Defaults with an optional user file laid on top (the same keys, each of its default's
     type; unknown keys are errors), as plain tables."""
-    layers = [("/".join(DEFAULTS), default_settings())]
-    if path is not None:
-        layers.append((str(path), tomlconf.read(path, CampaignError)))
-    settings = tomlconf.to_table(tomlconf.build(_schema(), layers, CampaignError))
+    settings = tomlconf.to_table(tomlconf.load(_schema(), DEFAULTS, path, error=CampaignError))
     confidence = settings["campaign"]["confidence"]
     if not 0.0 < confidence < 1.0:
         raise CampaignError(f"{path}: campaign.confidence: expected 0 < c < 1, got {confidence!r}")

@@ -49,7 +49,4 @@ class ReplaySettings(Section):
 
 def load_settings(path: Path | None = None) -> ReplaySettings:
     """The packaged defaults, with the tables of `path` (if given) laid over them."""
-    layers = [("/".join(DEFAULTS), tomlconf.packaged(*DEFAULTS))]
-    if path is not None:
-        layers.append((str(path), tomlconf.read(path, ReplaySettingsError)))
-    return tomlconf.build(ReplaySettings, layers, ReplaySettingsError)
+    return tomlconf.load(ReplaySettings, DEFAULTS, path, error=ReplaySettingsError)

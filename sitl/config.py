@@ -173,12 +173,7 @@ def load_config(
     path: str | Path | None = None, overrides: dict[str, Any] | None = None
 ) -> SimConfig:
     """Defaults, then the TOML file at `path`, then `overrides` (same nested shape)."""
-    layers = [("/".join(DEFAULTS), default_table())]
-    if path is not None:
-        layers.append((str(path), tomlconf.read(path, ConfigError)))
-    if overrides:
-        layers.append(("overrides", overrides))
-    return tomlconf.build(SimConfig, layers, ConfigError)
+    return tomlconf.load(SimConfig, DEFAULTS, path, overrides, ConfigError)
 
 
 def parse_assignment(text: str, what: str) -> tuple[str, str]:

@@ -132,6 +132,23 @@ def build(
         raise error(_message(layers, root, parts, what)) from None
 
 
+def load(
+    schema: type[T],
+    defaults: tuple[str, str],
+    path: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+    error: type[ConfigError] = ConfigError,
+) -> T:
+    """The usual layers: a package's defaults file `defaults` = (package, name), the user's
+    file at `path`, then `overrides` (a nested table, e.g. from the command line)."""
+    layers = [("/".join(defaults), packaged(*defaults))]
+    if path is not None:
+        layers.append((str(path), read(path, error)))
+    if overrides:
+        layers.append(("overrides", overrides))
+    return build(schema, layers, error)
+
+
 def schema_of(defaults: dict[str, Any], open_tables: Sequence[str] = (), name: str = "") -> Any:
     """A Section type read off a defaults table: the keys it has, each of its value's type
     (an int default accepts only integers, a float one any number); tables whose key is in

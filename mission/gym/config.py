@@ -108,15 +108,8 @@ def load_gym_config(path: str | Path | None = None, **env: Any) -> GymConfig:
     opened = {k: given.pop(k) for k in ("humaq", "companion", "sim") if k in given}
     layers.append(("keyword arguments", {"env": given, **opened}))
     f = tomlconf.build(_GymFile, layers, GymConfigError)
-    r = f.render
-    return GymConfig(
-        **msgspec.structs.asdict(f.env),
-        sparse_goal_reward=f.reward.goal_reached,
-        render_width_px=r.width_px,
-        render_height_px=r.height_px,
-        render_fps=r.fps,
-        humaq=f.humaq,
-        companion=f.companion,
-        sim=f.sim,
-        source="defaults" if path is None else str(path),
-    )
+    render = {f"render_{k}": v for k, v in msgspec.structs.asdict(f.render).items()}
+    handed = {"humaq": f.humaq, "companion": f.companion, "sim": f.sim}
+    source = "defaults" if path is None else str(path)
+    flat = {**msgspec.structs.asdict(f.env), **render, **handed}
+    return GymConfig(**flat, sparse_goal_reward=f.reward.goal_reached, source=source)

@@ -26,7 +26,4 @@ def _schema() -> Any:
 
 def load_example_config(path: str | Path | None = None) -> dict[str, Any]:
     """compare.toml's defaults with an optional user file on top (unknown keys are errors)."""
-    layers = [("compare.toml", tomlconf.packaged(*DEFAULTS))]
-    if path is not None:
-        layers.append((str(path), tomlconf.read(path, ExampleConfigError)))
-    return tomlconf.to_table(tomlconf.build(_schema(), layers, ExampleConfigError))
+    return tomlconf.to_table(tomlconf.load(_schema(), DEFAULTS, path, error=ExampleConfigError))
