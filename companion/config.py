@@ -111,9 +111,8 @@ class BatteryConfig(Section):
     max_valid_v: float
 
     def __post_init__(self) -> None:
-        check(
-            self.critical_v < self.low_v, "critical_v", f"< low_v ({self.low_v})", self.critical_v
-        )
+        below = f"< low_v ({self.low_v})"
+        check(self.critical_v < self.low_v, "critical_v", below, self.critical_v)
 
 
 class RangeConfig(Section):

@@ -153,12 +153,8 @@ class SimConfig(Section):
 
     def __post_init__(self) -> None:
         outputs = self.servos.outputs
-        check(
-            1 <= self.head.servo_output <= outputs,
-            "head.servo_output",
-            f"1..{outputs}",
-            self.head.servo_output,
-        )
+        servo = self.head.servo_output
+        check(1 <= servo <= outputs, "head.servo_output", f"1..{outputs}", servo)
 
 
 DEFAULTS = ("sitl", "defaults.toml")

@@ -122,6 +122,7 @@ class _MissionFile(Section):
         check(clear, "start", expected, tomlconf.to_table(self.start))
 
     def world(self, lamps: list[Lamp]) -> World:
+        """The static world of this file, with `lamps` in it."""
         obstacles = [_SHAPES[type(o)](**msgspec.structs.asdict(o)) for o in self.obstacles]
         return World(Arena(**msgspec.structs.asdict(self.arena)), obstacles, lamps)
 

@@ -59,18 +59,10 @@ class LearningConfig(Section):
     prior: PriorConfig
 
     def __post_init__(self) -> None:
-        check(
-            self.init_low < self.init_high,
-            "init_low",
-            f"< init_high ({self.init_high})",
-            self.init_low,
-        )
-        check(
-            self.beta_min <= self.beta_initial,
-            "beta_min",
-            f"<= beta_initial ({self.beta_initial})",
-            self.beta_min,
-        )
+        below = f"< init_high ({self.init_high})"
+        check(self.init_low < self.init_high, "init_low", below, self.init_low)
+        floor = f"<= beta_initial ({self.beta_initial})"
+        check(self.beta_min <= self.beta_initial, "beta_min", floor, self.beta_min)
 
     def beta(self, visits: int) -> float:
         """Learning rate for the update of a (state, action) pair already updated `visits` times."""
@@ -119,13 +111,9 @@ class WeightsConfig(Section):
     hunger: Fraction
 
     def __post_init__(self) -> None:
-        total = self.goal + self.obstacle + self.hunger
-        check(
-            math.isclose(total, 1.0, abs_tol=1e-9),
-            "",
-            "goal + obstacle + hunger = 1 (eq. 4)",
-            (self.goal, self.obstacle, self.hunger),
-        )
+        weights = (self.goal, self.obstacle, self.hunger)
+        eq4 = "goal + obstacle + hunger = 1 (eq. 4)"
+        check(math.isclose(sum(weights), 1.0, abs_tol=1e-9), "", eq4, weights)
 
     def of(self, agent: str) -> float:
         """The weight of agent `agent` ("goal", "obstacle" or "hunger")."""

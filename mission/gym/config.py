@@ -63,12 +63,8 @@ class _GymFile(Section):
     sim: dict[str, Any]
 
     def __post_init__(self) -> None:
-        check(
-            not self.sim or self.env.link == VIRTUAL,
-            "sim",
-            f"no overrides over link {self.env.link!r} (the in-process simulator's only)",
-            self.sim,
-        )
+        only = f"no overrides over link {self.env.link!r} (the in-process simulator's only)"
+        check(not self.sim or self.env.link == VIRTUAL, "sim", only, self.sim)
 
 
 class GymConfig(_Env):
