@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomlconf
 from companion.config import CompanionConfig, load_config, with_overrides
 from companion.controller import INTERRUPTED, run_mission
 from companion.humaq.types import Observation, Policy, UpdateRecord
@@ -146,17 +147,6 @@ def companion_config_for(
     return with_overrides(config, extra) if extra else config
 
 
-def _overlay(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    """`over` laid on `base` table by table (neither is changed)."""
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _overlay(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 @dataclass(frozen=True)
 class VirtualVehicle:
     """A fresh simulator on the virtual clock, the companion's link to it, and the
@@ -176,7 +166,7 @@ def virtual_vehicle(
     companion's wall clock, so the heartbeat, link-loss and watchdog timers tick with the run
     and a loaded machine cannot change what is sent (the same seed gives the same tlog)."""
     sim = VirtualSitl(
-        mission, seed=int(sim_seed), config=_overlay(RUNNER_SIM_CONFIG, sim_overrides or {})
+        mission, seed=int(sim_seed), config=tomlconf.merge(RUNNER_SIM_CONFIG, sim_overrides or {})
     )
     core = sim.sim  # read directly by the callbacks below, polled after every message
     return VirtualVehicle(

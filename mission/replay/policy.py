@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+import tomlconf
 from companion.config import CompanionConfig
 from companion.humaq import HuMAQ, HumaqConfigError, PolicyStateError, load_humaq_config
 from companion.humaq.types import Decision, Observation, UpdateRecord
@@ -93,9 +94,10 @@ def build_policy(
 
 
 def _with_preset(humaq: dict[str, Any] | None) -> dict[str, Any] | None:
-    """A run recorded before presets existed ran the then defaults, the paper's method: its
-    effective configuration (which names no preset) is laid on the `paper` preset, so keys
-    added since keep the values that run had."""
-    if isinstance(humaq, dict) and "learning" in humaq and "preset" not in humaq:
-        return {"preset": "paper", **humaq}
+    """A recorded effective configuration, with every key added since the record laid on from
+    the `paper` preset: each project option was off before it existed, and the paper preset
+    is the method with every option off (a record made before presets existed, which names no
+    preset, ran the paper's method altogether)."""
+    if isinstance(humaq, dict) and "learning" in humaq:
+        return tomlconf.merge(tomlconf.to_table(load_humaq_config({"preset": "paper"})), humaq)
     return humaq

@@ -262,6 +262,16 @@ def test_replay_rebuilds_a_run_recorded_before_presets_on_the_paper_preset():
     assert load_humaq_config(_with_preset(new)).to_dict() == new  # a new record as it is
 
 
+def test_replay_gives_a_key_a_default_record_lacks_its_value_from_before_the_key():
+    from mission.replay.policy import _with_preset
+
+    recorded = load_humaq_config().to_dict()  # the default preset, as a run.json holds it
+    del recorded["learning"]["replay_passes"]  # recorded before the end-of-run replay existed
+    rebuilt = load_humaq_config(_with_preset(recorded))
+    assert rebuilt.preset == "default" and rebuilt.arbiter.rule_one == "mask"
+    assert rebuilt.learning.replay_passes == 0  # the run did not replay its episode
+
+
 def test_the_dark_margin_follows_the_sweeps_own_noise():
     from companion.humaq.states import dark_margin_of
 
