@@ -11,13 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-if TYPE_CHECKING:
-    from sitl.link import Link
-    from sitl.simulator import Simulator
+from sitl.state import VehicleState
 
 MODES: dict[int, str] = {
     0: "MANUAL",
@@ -63,8 +60,6 @@ _YAW_IGNORE = 1 << 10
 _YAW_RATE_IGNORE = 1 << 11
 _ATT_YAW_RATE_IGNORE = 1 << 2
 _ATT_THROTTLE_IGNORE = 1 << 6
-_PI = math.pi  # module constants: no lookup of math's in the per-tick guidance
-_TAU = math.tau
 
 
 def wrap_pi(a: float) -> float:
@@ -88,7 +83,7 @@ class GuidedTarget:
 class Autopilot:
     """Rover state machine; `demand()` gives the speed and turn rate the motors are asked for."""
 
-    def __init__(self, sim: Simulator) -> None:
+    def __init__(self, sim: VehicleState) -> None:
         self.sim = sim
         p = sim.params
         mode = int(p.get("INITIAL_MODE")) if "INITIAL_MODE" in p else MANUAL
@@ -106,22 +101,6 @@ class Autopilot:
         self.servo_pwm = [0] * sim.cfg.servos.outputs
         self._deadband = math.radians(sim.cfg.rover.heading_deadband_deg)
         self._gain = sim.cfg.rover.heading_gain_per_s
-        self._param_rev = -1
-        self._refresh_params()
-
-    def _refresh_params(self) -> None:
-        """Cache the parameters the per-tick control reads (re-read after any PARAM_SET)."""
-        p = self.sim.params
-        if p.revision == self._param_rev:
-            return
-        self._param_rev = p.revision
-        self._max_rate = math.radians(p.get("ATC_STR_RAT_MAX"))
-        self._accel = p.get("ATC_ACCEL_MAX")
-        self._decel = p.get("ATC_DECEL_MAX")
-        self._wp_radius = p.get("WP_RADIUS")
-        self._failsafes_enabled = bool(
-            p.get("FS_GCS_ENABLE") or p.get("BATT_LOW_VOLT") > 0 or p.get("BATT_CRT_VOLT") > 0
-        )
 
     # --- state -------------------------------------------------------------------------------
 
@@ -133,8 +112,7 @@ class Autopilot:
     @property
     def max_turn_rate(self) -> float:
         """ATC_STR_RAT_MAX in rad/s (what full steering output means)."""
-        self._refresh_params()
-        return self._max_rate
+        return math.radians(self.sim.params.get("ATC_STR_RAT_MAX"))
 
     def base_mode(self) -> int:
         """HEARTBEAT base_mode as GCS_MAVLINK_Rover::base_mode builds it."""
@@ -207,9 +185,9 @@ class Autopilot:
 
     # --- commands ----------------------------------------------------------------------------
 
-    def command(self, link: Link, cmd: int, p: tuple[float, ...], is_int: bool) -> int:
-        """One COMMAND_LONG / COMMAND_INT; returns the MAV_RESULT for its COMMAND_ACK."""
-        sim = self.sim
+    def command(self, cmd: int, p: tuple[float, ...], is_int: bool) -> int:
+        """One COMMAND_LONG / COMMAND_INT for the vehicle (sitl.protocol answers the requests
+        for messages itself); returns the MAV_RESULT for its COMMAND_ACK."""
         if cmd == mav.MAV_CMD_DO_SET_MODE:
             if int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return (
@@ -225,14 +203,6 @@ class Autopilot:
             return mav.MAV_RESULT_UNSUPPORTED
         if cmd == mav.MAV_CMD_DO_SET_SERVO:
             return self._do_set_servo(int(p[0]), int(p[1]))
-        if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return sim.protocol.set_message_interval(link, int(p[0]), p[1])
-        if cmd == mav.MAV_CMD_REQUEST_MESSAGE:
-            return sim.protocol.request_message(link, int(p[0]))
-        if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return sim.protocol.request_message(link, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        if cmd == mav.MAV_CMD_GET_HOME_POSITION:
-            return sim.protocol.request_message(link, mav.MAVLINK_MSG_ID_HOME_POSITION)
         if cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return mav.MAV_RESULT_ACCEPTED if self.set_mode(RTL) else mav.MAV_RESULT_FAILED
         if cmd == mav.MAV_CMD_DO_REPOSITION and is_int:
@@ -403,10 +373,7 @@ class Autopilot:
     def demand(self, dt: float) -> tuple[float, float]:
         """(speed m/s, turn rate rad/s) asked of the motors this tick, rate-limited."""
         sim = self.sim
-        if sim.params.revision != self._param_rev:
-            self._refresh_params()
-        if self._failsafes_enabled:
-            self._check_failsafes()
+        self._check_failsafes()
         want_speed, want_rate = 0.0, 0.0
         t = self.target
         if t is not None:
@@ -416,51 +383,38 @@ class Autopilot:
                 self.target = t = None
         if self.armed and sim.ekf_ready:
             want_speed, want_rate = self._guidance(t)
-        max_rate = self._max_rate
-        # clamps written out (exactly max(lo, min(hi, x))): builtin calls cost per tick
-        want_rate = want_rate if want_rate < max_rate else max_rate
-        want_rate = want_rate if want_rate > -max_rate else -max_rate
-        cur = self.speed_demand
-        if want_speed == 0.0 and cur == 0.0 and self._accel >= 0.0:
-            # at rest and staying so: the ramp below would give exactly +0.0 (speed_demand is
-            # never -0.0: a sum is -0.0 only when both terms are)
-            self.speed_demand = 0.0
-            return 0.0, want_rate
+        max_rate = self.max_turn_rate
+        want_rate = max(-max_rate, min(max_rate, want_rate))
         # speed ramp: ATC_ACCEL_MAX speeding up, ATC_DECEL_MAX slowing down
+        cur = self.speed_demand
         slowing = abs(want_speed) < abs(cur) or want_speed * cur < 0
-        step = (self._decel if slowing else self._accel) * dt
-        delta = want_speed - cur
-        delta = delta if delta < step else step
-        self.speed_demand = cur + (delta if delta > -step else -step)
+        step = sim.params.get("ATC_DECEL_MAX" if slowing else "ATC_ACCEL_MAX") * dt
+        self.speed_demand = cur + max(-step, min(step, want_speed - cur))
         return self.speed_demand, want_rate
 
     def _guidance(self, t: GuidedTarget | None) -> tuple[float, float]:
         """(speed, turn rate) wanted by the mode, armed and with a position estimate."""
-        gain = self._gain
         if self.mode == GUIDED and t is not None:
             if t.kind == "heading":
-                # wrap_pi and _heading_rate written out (the same operations): every tick
-                err = (t.heading - self.sim.body.heading + _PI) % _TAU - _PI
-                deadband = self._deadband
-                return t.speed, (0.0 if -deadband < err < deadband else gain * err)
+                return t.speed, self._heading_rate(wrap_pi(t.heading - self.sim.body.heading))
             if t.kind == "rate":
                 return t.speed, t.turn_rate
-            return self._to_point(t.x, t.y, t.speed, gain)
+            return self._to_point(t.x, t.y, t.speed)
         if self.mode in (RTL, SMART_RTL):
             hx, hy = self.home_xy
-            return self._to_point(hx, hy, self.sim.params.get("WP_SPEED"), gain)
+            return self._to_point(hx, hy, self.sim.params.get("WP_SPEED"))
         return 0.0, 0.0
 
-    def _to_point(self, x: float, y: float, speed: float, gain: float) -> tuple[float, float]:
+    def _to_point(self, x: float, y: float, speed: float) -> tuple[float, float]:
         body = self.sim.body
         dx, dy = x - body.x, y - body.y
-        if math.hypot(dx, dy) <= self._wp_radius:
+        if math.hypot(dx, dy) <= self.sim.params.get("WP_RADIUS"):
             return 0.0, 0.0
         err = wrap_pi(math.atan2(dy, dx) - body.heading)
         # slow down for big heading errors so a skid-steer pivots before it drives
-        return speed * max(0.0, math.cos(err)), self._heading_rate(err, gain)
+        return speed * max(0.0, math.cos(err)), self._heading_rate(err)
 
-    def _heading_rate(self, err: float, gain: float) -> float:
+    def _heading_rate(self, err: float) -> float:
         """Turn-rate demand for a heading error; none inside the deadband, so a settled rover
         stops turning exactly (real wheels stop on friction) instead of creeping forever."""
-        return 0.0 if -self._deadband < err < self._deadband else gain * err
+        return 0.0 if -self._deadband < err < self._deadband else self._gain * err

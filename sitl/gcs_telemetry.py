@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.link import Outgoing, Packer
-
-if TYPE_CHECKING:
-    from sitl.simulator import Simulator
+from sitl.state import VehicleState
 
 # a healthy board at rest (the figures 4.7 SITL reports, rounded)
 VCC_MV = 5000  # POWER_STATUS board supply
@@ -60,7 +57,7 @@ VIBRATION = Packer(mav.MAVLink_vibration_message)
 class GcsTelemetry:
     """Builders of the ground-station messages, keyed by message id (see `builders`)."""
 
-    def __init__(self, sim: Simulator) -> None:
+    def __init__(self, sim: VehicleState) -> None:
         self.sim = sim
         alt_m = sim.geo.alt_mm / 1000.0
         self._pressure_hpa = SEA_LEVEL_HPA * (1.0 - ISA_LAPSE * alt_m) ** ISA_EXPONENT

@@ -41,7 +41,6 @@ class ParamStore:
             )
         self._names = list(self._values)
         self._index = {name: i for i, name in enumerate(self._names)}
-        self.revision = 0  # bumps on every change: cached derived values re-read when it moves
 
     @staticmethod
     def _check_name(name: str) -> None:
@@ -64,7 +63,6 @@ class ParamStore:
         if self._types[name] != mav.MAV_PARAM_TYPE_REAL32:
             value = float(round(value))
         self._values[name] = float(value)
-        self.revision += 1
         return True
 
     def entry(self, key: str | int) -> tuple[str, float, int, int] | None:

@@ -8,17 +8,13 @@ once: sitl.ftp). The vehicle's own behaviour
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import ftp
-from sitl.autopilot import UNSIGNED_ACCEPT_LIST
-from sitl.link import Packer
-
-if TYPE_CHECKING:
-    from sitl.link import Link
-    from sitl.simulator import Simulator
+from sitl.autopilot import UNSIGNED_ACCEPT_LIST, Autopilot
+from sitl.link import Link, Packer
+from sitl.state import VehicleState
+from sitl.telemetry import Telemetry
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink signing timestamps count from 2015-01-01
 
@@ -30,10 +26,18 @@ FILE_TRANSFER_PROTOCOL = Packer(mav.MAVLink_file_transfer_protocol_message)
 
 
 class Protocol:
-    """Dispatches decoded client messages to the autopilot, parameters and the link."""
+    """Dispatches decoded client messages to the autopilot, parameters and the link.
 
-    def __init__(self, sim: Simulator) -> None:
+    `links` is the simulator's list of open links (parameter changes and signing setup
+    reach every one of them)."""
+
+    def __init__(
+        self, sim: VehicleState, autopilot: Autopilot, telemetry: Telemetry, links: list[Link]
+    ) -> None:
         self.sim = sim
+        self.autopilot = autopilot
+        self.telemetry = telemetry
+        self.links = links
         cfg = sim.cfg.signing
         self.signing_key: bytes | None = bytes.fromhex(cfg.key_hex) if cfg.require else None
 
@@ -46,7 +50,7 @@ class Protocol:
     def handle(self, link: Link, m: mav.MAVLink_message) -> None:
         """One decoded message from `link`; replies go back on the same link."""
         mid = m.get_msgId()
-        ap = self.sim.autopilot
+        ap = self.autopilot
         if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
             ap.heartbeat_from(m.get_srcSystem())
         elif mid in (mav.MAVLINK_MSG_ID_COMMAND_LONG, mav.MAVLINK_MSG_ID_COMMAND_INT):
@@ -57,7 +61,7 @@ class Protocol:
                 p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
             else:
                 p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-            result = ap.command(link, m.command, p, is_int)
+            result = self._command(link, m.command, p, is_int)
             ack = COMMAND_ACK(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
             link.send(ack, self.sim.time_s)
         elif mid == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
@@ -84,7 +88,7 @@ class Protocol:
             if self._for_us(m.target_system, m.target_component):
                 name = _text(m.param_id)
                 if self.sim.params.set(name, m.param_value):
-                    for other in self.sim.links:  # ArduPilot announces a change on every link
+                    for other in self.links:  # ArduPilot announces a change on every link
                         self.send_param(other, name)
         elif mid == mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
             if self._for_us(m.target_system, m.target_component):
@@ -111,16 +115,16 @@ class Protocol:
 
     def _setup_signing(self, m: mav.MAVLink_setup_signing_message) -> None:
         """SETUP_SIGNING: refused while armed; an all-zero key and timestamp turns it off."""
-        if self.sim.autopilot.armed or not self._for_us(m.target_system, m.target_component):
+        if self.autopilot.armed or not self._for_us(m.target_system, m.target_component):
             return
         key = bytes(m.secret_key)
         if m.initial_timestamp == 0 and not any(key):
             self.signing_key = None
-            for link in self.sim.links:
+            for link in self.links:
                 link.disable_signing()
             return
         self.signing_key = key
-        for link in self.sim.links:
+        for link in self.links:
             self.sign(link, key)
             link.mav.signing.timestamp = max(link.mav.signing.timestamp, m.initial_timestamp)
 
@@ -135,9 +139,22 @@ class Protocol:
 
     # --- requests from commands ------------------------------------------------------------
 
+    def _command(self, link: Link, cmd: int, p: tuple[float, ...], is_int: bool) -> int:
+        """A command's MAV_RESULT: requests for messages are answered here (GCS_MAVLINK's
+        part of ArduPilot), everything else is the vehicle's (sitl.autopilot)."""
+        if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self.set_message_interval(link, int(p[0]), p[1])
+        if cmd == mav.MAV_CMD_REQUEST_MESSAGE:
+            return self.request_message(link, int(p[0]))
+        if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self.request_message(link, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if cmd == mav.MAV_CMD_GET_HOME_POSITION:
+            return self.request_message(link, mav.MAVLINK_MSG_ID_HOME_POSITION)
+        return self.autopilot.command(cmd, p, is_int)
+
     def set_message_interval(self, link: Link, msgid: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops, 0 restores the default, else microseconds."""
-        if msgid not in self.sim.telemetry.builders:
+        if msgid not in self.telemetry.builders:
             return mav.MAV_RESULT_DENIED  # no ap_message for it (e.g. NAMED_VALUE_FLOAT)
         if interval_us < 0:
             interval = 0.0
@@ -150,9 +167,9 @@ class Protocol:
 
     def request_message(self, link: Link, msgid: int) -> int:
         """MAV_CMD_REQUEST_MESSAGE: one copy now; FAILED for messages ArduPilot cannot send."""
-        if msgid == mav.MAVLINK_MSG_ID_PARAM_VALUE or msgid not in self.sim.telemetry.builders:
+        if msgid == mav.MAVLINK_MSG_ID_PARAM_VALUE or msgid not in self.telemetry.builders:
             return mav.MAV_RESULT_FAILED
-        if self.sim.telemetry.build(msgid) is None:
+        if self.telemetry.build(msgid) is None:
             return mav.MAV_RESULT_FAILED
         link.requested.append(msgid)  # sent on the next tick, after the COMMAND_ACK
         return mav.MAV_RESULT_ACCEPTED

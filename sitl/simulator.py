@@ -8,8 +8,6 @@ given seed and the same client bytes give the same run, bit for bit.
 
 from __future__ import annotations
 
-import collections
-import dataclasses
 import math
 import random
 from dataclasses import dataclass
@@ -17,21 +15,19 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.autopilot import Autopilot
-from sitl.config import ConfigError, FaultsSection, SimConfig, load_config
+from sitl.config import FaultsSection, SimConfig, load_config
 from sitl.faults import FaultInjector
 from sitl.link import Link, Outgoing, make_link_rng
 from sitl.missions import Mission
-from sitl.params import ParamStore
 from sitl.protocol import Protocol
 from sitl.sensors import LightSensor, Rangefinder
+from sitl.state import VehicleState
 from sitl.streams import default_streams
-from sitl.telemetry import NAMED_VALUE_FLOAT, Geo, Telemetry
-from sitl.vehicle import Battery, Head, RoverBody
+from sitl.telemetry import NAMED_VALUE_FLOAT, Telemetry
 
 # PARAM_REQUEST_LIST answers are paced like ArduPilot's background sender
 PARAMS_PER_TICK = 20
 _DUE_SLACK_S = 1e-9  # a sensor reading is due this much before its time (float drift)
-_RAD_PER_DEG = math.pi / 180.0  # CPython's math.radians factor (Modules/mathmodule.c)
 
 
 @dataclass(frozen=True)
@@ -57,8 +53,8 @@ class Truth:
     range_cm: int | None  # the rangefinder's last reading (None = no echo)
 
 
-class Simulator:
-    """Owns the simulated vehicle and every link to it."""
+class Simulator(VehicleState):
+    """The vehicle state (sitl.state) with the world, the autopilot and every link to it."""
 
     def __init__(
         self,
@@ -67,7 +63,8 @@ class Simulator:
         config: SimConfig | None = None,
         params: dict[str, float] | None = None,
     ) -> None:
-        self.cfg = cfg = config if config is not None else load_config()
+        cfg = config if config is not None else load_config()
+        super().__init__(cfg, mission, params)
         self.mission = mission
         self.seed = seed
         self.world = mission.build_world()
@@ -78,32 +75,14 @@ class Simulator:
         self._rng_range = random.Random(f"range:{seed}")
         self.dt = cfg.sim.tick_s
         self.ticks = 0
-        self.time_s = 0.0
-        self.ekf_ready = cfg.sim.ekf_warmup_s <= 0.0
-        s = mission.start
-        self.body = RoverBody(cfg.rover, s.x, s.y, s.heading_deg)
-        self.head = Head(cfg.head)
-        battery = cfg.battery
-        if mission.battery_initial_charge is not None:
-            battery = dataclasses.replace(battery, initial_charge=mission.battery_initial_charge)
-        self.battery = Battery(battery)
         self.light_sensor = LightSensor(cfg.light_sensor)
         self.range_sensor = Rangefinder(cfg.rangefinder)
-        self.params = ParamStore(cfg)
-        for name, value in (params or {}).items():
-            if not self.params.set(name, float(value)):
-                raise ConfigError(
-                    f"param {name}: not a parameter of this simulator; expected one of "
-                    f"{', '.join(self.params.names()[:8])}, ... (see sitl/defaults.toml [params])"
-                )
-        self.geo = Geo(cfg.sim.home_lat_deg, cfg.sim.home_lon_deg, cfg.sim.home_alt_m)
-        self.autopilot = Autopilot(self)
-        self.telemetry = Telemetry(self)
-        self.protocol = Protocol(self)
         self.links: list[Link] = []
+        self.autopilot = Autopilot(self)
+        self.telemetry = Telemetry(self, self.autopilot)
+        self.protocol = Protocol(self, self.autopilot, self.telemetry, self.links)
         self._link_count = 0
         self._closed_rejected = 0
-        self._texts: collections.deque[mav.MAVLink_message] = collections.deque()
         self._faults = cfg.faults
         self._delays_possible = cfg.faults.delay_s > 0  # held-back incoming packets to check
         self._light_period = 1.0 / cfg.light_sensor.rate_hz
@@ -112,9 +91,6 @@ class Simulator:
         self._next_light = 0.0
         self._next_range = 0.0
         self._next_sense = -_DUE_SLACK_S  # the earlier of the two, less the slack
-        self._ekf_warmup_s = cfg.sim.ekf_warmup_s
-        self.light_counts = 0
-        self.range_cm: int | None = None
         self._sensor_pose: tuple[float, float, float, float] | None = None
         self._lamp_counts = 0.0
         self._echo_m = math.inf
@@ -171,17 +147,9 @@ class Simulator:
 
     # --- bytes out ---------------------------------------------------------------------------
 
-    def statustext(self, severity: int, text: str) -> None:
-        """Queue a STATUSTEXT for every link that has sent something (ArduPilot's active
-        channels). Like ArduPilot's statustext queue it goes out after the COMMAND_ACK of
-        the command that caused it."""
-        self._texts.append(
-            mav.MAVLink_statustext_message(severity, text.encode("ascii")[:50], 0, 0)
-        )
-
     def _flush_texts(self) -> None:
-        while self._texts:
-            msg = self._texts.popleft()
+        while self.texts:
+            msg = self.texts.popleft()
             for link in self.links:
                 if link.active and not link.closed:
                     link.send(msg, self.time_s)
@@ -193,8 +161,7 @@ class Simulator:
         key = (body.x, body.y, body.heading, self.head.angle_deg)
         if key != self._sensor_pose:
             # geometry only changes when the rover or the head moves: cache it, not the noise
-            # math.radians(x) is x * (pi / 180) in CPython: the same product, no call
-            bearing = body.heading + self.head.angle_deg * _RAD_PER_DEG
+            bearing = body.heading + math.radians(self.head.angle_deg)
             self._sensor_pose = key
             self._lamp_counts = self.light_sensor.lamp_counts(self.world, body.x, body.y, bearing)
             self._echo_m = self.range_sensor.echo_m(self.world, body.x, body.y, bearing)
@@ -219,10 +186,7 @@ class Simulator:
                 light_msg = NAMED_VALUE_FLOAT(
                     round(now * 1000.0) & 0xFFFFFFFF, self._light_name, float(self.light_counts)
                 )
-        # the earliest of the two: min(a, b) - slack == min(a - slack, b - slack), exactly;
-        # min(a, b) written out (it keeps a unless b < a)
-        a, b = self._next_light, self._next_range
-        self._next_sense = (b if b < a else a) - _DUE_SLACK_S
+        self._next_sense = min(self._next_light, self._next_range) - _DUE_SLACK_S
         return light_msg
 
     def _deliver_held(self, now: float) -> None:
@@ -244,23 +208,21 @@ class Simulator:
 
     def step(self) -> None:
         """Advance one physics tick and emit whatever is due on every link."""
-        ticks = self.ticks = self.ticks + 1
+        self.ticks += 1
         dt = self.dt
-        now = self.time_s = ticks * dt
+        now = self.time_s = self.ticks * dt
         if self._delays_possible:
             self._deliver_held(now)
-        if not self.ekf_ready and now >= self._ekf_warmup_s:
+        if not self.ekf_ready and now >= self.cfg.sim.ekf_warmup_s:
             self._ekf_origin(now)
         speed, rate = self.autopilot.demand(dt)
         body = self.body
         body.step(dt, speed, rate, self.terrain, self.world, self._rng_motion)
-        head = self.head
-        head_moving = head.angle_deg != head.target_deg  # Head.moving, without the call
-        if head_moving:
-            head.step(dt)
+        head_moving = self.head.moving
+        self.head.step(dt)
         self.battery.step(dt, body.speed, body.turn_rate, head_moving)
         light_msg = self._sense(now) if now >= self._next_sense else None
-        if self._texts:
+        if self.texts:
             self._flush_texts()
         for link in self.links:
             if not link.closed:
@@ -275,13 +237,10 @@ class Simulator:
         if light_msg is not None and link.active:
             link.send(light_msg, now)
         if now >= link.next_stream_due:
-            due = link.due_streams(now)
-            if due:
-                builders = self.telemetry.builders_now()  # build(msgid), one call less each
-                for msgid in due:
-                    msg = builders[msgid]()
-                    if msg is not None:
-                        link.send(msg, now)
+            for msgid in link.due_streams(now):
+                msg = self.telemetry.build(msgid)
+                if msg is not None:
+                    link.send(msg, now)
         while link.requested:
             msg = self.telemetry.build(link.requested.popleft())
             if msg is not None:

@@ -10,18 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl.autopilot import Autopilot
 from sitl.gcs_telemetry import GcsTelemetry
 from sitl.link import Outgoing, Packer
+from sitl.state import VehicleState
 
-if TYPE_CHECKING:
-    from sitl.simulator import Simulator
-
-# ArduPilot's Location scaling: metres per 1e-7 degree of latitude (AP_Math/location.h)
-LOCATION_SCALING_FACTOR = 0.011131884502145034
 UINT16_MAX = 0xFFFF
 INT16_MAX = 0x7FFF
 
@@ -118,49 +114,14 @@ HOME_POSITION = Packer(mav.MAVLink_home_position_message)
 NAMED_VALUE_FLOAT = Packer(mav.MAVLink_named_value_float_message)
 
 
-class Geo:
-    """Flat-earth conversion between local NED metres and lat/lon, as ArduPilot's Location."""
-
-    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
-        self.lat_e7 = round(lat_deg * 1e7)
-        self.lon_e7 = round(lon_deg * 1e7)
-        self.alt_mm = round(alt_m * 1000)
-        self._lon_scale = max(math.cos(math.radians(lat_deg)), 0.01)
-
-    def to_global(self, x: float, y: float) -> tuple[int, int]:
-        """Local NED metres -> (lat, lon) in 1e-7 degrees."""
-        dlat = x / LOCATION_SCALING_FACTOR
-        dlon = y / (LOCATION_SCALING_FACTOR * self._lon_scale)
-        return self.lat_e7 + round(dlat), self.lon_e7 + round(dlon)
-
-    def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        """(lat, lon) in degrees -> local NED metres."""
-        x = (lat_deg * 1e7 - self.lat_e7) * LOCATION_SCALING_FACTOR
-        y = (lon_deg * 1e7 - self.lon_e7) * LOCATION_SCALING_FACTOR * self._lon_scale
-        return x, y
-
-
 class Telemetry:
-    """Builds messages on demand. Every builder is a pure function of the simulator's state
-    (none draws a random number or changes anything but a cache of parameter-derived values),
-    and nothing changes that state while a tick serves its links, so a message built twice
-    in a tick (two links, a stream and a request) is the same message: no per-tick cache."""
+    """Builds messages on demand. Every builder is a pure function of the vehicle's state
+    (none draws a random number or changes anything), so a message built twice in a tick
+    (two links, a stream and a request) is the same message."""
 
-    def __init__(self, sim: Simulator) -> None:
+    def __init__(self, sim: VehicleState, autopilot: Autopilot) -> None:
         self.sim = sim
-        self._ms_tick = -1  # the tick whose time_boot_ms _now_ms holds
-        self._now_ms = 0
-        self._range_rev = -1
-        self._motor_map_rev = -1
-        self._motor_map_cache: list[tuple[int, int, float, float, float]] = []
-        self._range = (0, 0, 0)
-        self._range_on = True  # False with RNGFND1_TYPE 0: no rangefinder, no range messages
-        rf = sim.cfg.rangefinder
-        self._no_echo_cm, self._range_type, self._range_id = (
-            rf.no_echo_cm,
-            rf.sensor_type,
-            rf.instance,
-        )
+        self.autopilot = autopilot
         self.builders: dict[int, Callable[[], Outgoing | None]] = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             mav.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -181,26 +142,16 @@ class Telemetry:
 
     def build(self, msgid: int) -> Outgoing | None:
         """The message for `msgid` now (None: not available, e.g. no EKF origin yet)."""
-        return self.builders_now()[msgid]()
-
-    def builders_now(self) -> dict[int, Callable[[], Outgoing | None]]:
-        """The builders, ready to be called for this tick (time_boot_ms worked out once)."""
-        sim = self.sim
-        if self._ms_tick != sim.ticks:
-            self._ms_tick = sim.ticks
-            self._now_ms = round(sim.time_s * 1000.0) & 0xFFFFFFFF
-        return self.builders
+        return self.builders[msgid]()
 
     def _ms(self) -> int:
-        """time_boot_ms now: worked out once per tick by build(), which calls the builders."""
-        if self._ms_tick != self.sim.ticks:  # a builder called on its own
-            return round(self.sim.time_s * 1000.0) & 0xFFFFFFFF
-        return self._now_ms
+        """time_boot_ms now."""
+        return round(self.sim.time_s * 1000.0) & 0xFFFFFFFF
 
     # --- builders ----------------------------------------------------------------------------
 
     def heartbeat(self) -> Outgoing:
-        ap = self.sim.autopilot
+        ap = self.autopilot
         return HEARTBEAT(
             mav.MAV_TYPE_GROUND_ROVER,
             mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -220,7 +171,7 @@ class Telemetry:
             enabled |= RANGEFINDER_BIT
         if "FENCE_ENABLE" in p and p.get("FENCE_ENABLE") != 0:
             enabled |= mav.MAV_SYS_STATUS_GEOFENCE
-        mode = sim.autopilot.mode
+        mode = self.autopilot.mode
         if mode not in _UNSTABILIZED_MODES:
             enabled |= _STABILIZED
             health |= _STABILIZED
@@ -229,7 +180,7 @@ class Telemetry:
             health |= _POSITION_CONTROL
         if not sim.ekf_ready:
             health &= ~NOT_UP_YET
-        if not sim.ekf_ready or sim.autopilot.prearm_failure() is not None:
+        if not sim.ekf_ready or self.autopilot.prearm_failure() is not None:
             health &= ~PREARM_BIT
         return present, enabled, health
 
@@ -282,7 +233,7 @@ class Telemetry:
         sim = self.sim
         body = sim.body
         speed = abs(body.speed)
-        throttle = round(100.0 * sim.autopilot.speed_demand / sim.cfg.rover.max_speed_mps)
+        throttle = round(100.0 * self.autopilot.speed_demand / sim.cfg.rover.max_speed_mps)
         return VFR_HUD(
             speed,
             speed,
@@ -321,71 +272,46 @@ class Telemetry:
         return EKF_STATUS_REPORT(flags, var, var, var, var, 0.0, 0.0)
 
     def _range_limits_cm(self) -> tuple[int, int, int]:
-        """(min cm, max cm, orientation) from RNGFND1_*, re-read only after a PARAM_SET."""
+        """(min cm, max cm, orientation) from RNGFND1_*."""
         p = self.sim.params
-        if self._range_rev != p.revision:
-            self._range_rev = p.revision
-            self._range = (
-                round(p.get("RNGFND1_MIN") * 100.0),
-                round(p.get("RNGFND1_MAX") * 100.0),
-                int(p.get("RNGFND1_ORIENT")),
-            )
-            self._range_on = p.get("RNGFND1_TYPE") != 0
-        return self._range
+        return (
+            round(p.get("RNGFND1_MIN") * 100.0),
+            round(p.get("RNGFND1_MAX") * 100.0),
+            int(p.get("RNGFND1_ORIENT")),
+        )
+
+    def _range_reported_cm(self, lo: int, hi: int) -> int:
+        """The rangefinder's reading as ArduPilot reports it: within RNGFND1_MIN/MAX, and
+        no_echo_cm when nothing is in range."""
+        cm = self.sim.range_cm
+        return self.sim.cfg.rangefinder.no_echo_cm if cm is None or cm > hi else max(lo, cm)
 
     def distance_sensor(self) -> Outgoing | None:
-        """DISTANCE_SENSOR: cm within RNGFND1_MIN/MAX, no_echo_cm when nothing is in range;
-        none without a rangefinder (RNGFND1_TYPE 0).
+        """DISTANCE_SENSOR in cm; none without a rangefinder (RNGFND1_TYPE 0).
 
         Sent without its MAVLink2 extensions (fov, quaternion, signal quality: all zero,
         as the Packer fills them in), which packs only the base fields: the same bytes."""
-        sim = self.sim
-        p = sim.params
-        if self._range_rev != p.revision:
-            self._range_limits_cm()
-        if not self._range_on:
+        if self.sim.params.get("RNGFND1_TYPE") == 0:
             return None  # ArduPilot has no rangefinder to report, even when asked
-        lo, hi, orient = self._range
-        cm = sim.range_cm
-        current = self._no_echo_cm if cm is None or cm > hi else (cm if cm > lo else lo)
-        # self._ms(), inline: 20 messages a second
-        ms = self._now_ms if self._ms_tick == sim.ticks else round(sim.time_s * 1000.0) & 0xFFFFFFFF
-        return DISTANCE_SENSOR(ms, lo, hi, current, self._range_type, self._range_id, orient, 0)
+        lo, hi, orient = self._range_limits_cm()
+        rf = self.sim.cfg.rangefinder
+        current = self._range_reported_cm(lo, hi)
+        return DISTANCE_SENSOR(self._ms(), lo, hi, current, rf.sensor_type, rf.instance, orient, 0)
 
     def rangefinder(self) -> Outgoing | None:
-        sim = self.sim
-        lo, hi, _ = self._range_limits_cm()
-        if not self._range_on:
+        if self.sim.params.get("RNGFND1_TYPE") == 0:
             return None
-        cm = sim.range_cm
-        current = sim.cfg.rangefinder.no_echo_cm if cm is None or cm > hi else max(lo, cm)
-        return RANGEFINDER(current / 100.0, 0.0)
+        lo, hi, _ = self._range_limits_cm()
+        return RANGEFINDER(self._range_reported_cm(lo, hi) / 100.0, 0.0)
 
     def servo_output_raw(self) -> Outgoing:
         """SERVO_OUTPUT_RAW: commanded PWM, not positions; 0 on outputs never used."""
-        sim = self.sim
         pwm = self.motor_pwm()
-        return SERVO_OUTPUT_RAW(round(sim.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:16])
-
-    def _motor_map(self) -> list[tuple[int, int, float, float, float]]:
-        """(output index, function, trim, +span, -span) of motor outputs, per param revision."""
-        p = self.sim.params
-        if self._motor_map_rev != p.revision:
-            self._motor_map_rev = p.revision
-            outputs = []
-            for i in range(len(self.sim.autopilot.servo_pwm)):
-                n = i + 1
-                function = int(p.get(f"SERVO{n}_FUNCTION"))
-                if function in (_THROTTLE_LEFT, _THROTTLE_RIGHT, _THROTTLE, _STEERING):
-                    trim = p.get(f"SERVO{n}_TRIM")
-                    up, down = p.get(f"SERVO{n}_MAX") - trim, trim - p.get(f"SERVO{n}_MIN")
-                    outputs.append((i, function, trim, up, down))
-            self._motor_map_cache = outputs
-        return self._motor_map_cache
+        return SERVO_OUTPUT_RAW(round(self.sim.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:16])
 
     def motor_pwm(self) -> list[int]:
         """SERVO_OUTPUT_RAW values: motors from the demands, others as last commanded."""
-        ap = self.sim.autopilot
+        ap, p = self.autopilot, self.sim.params
         out = list(ap.servo_pwm)
         throttle = ap.speed_demand / self.sim.cfg.rover.max_speed_mps if ap.armed else 0.0
         max_rate = ap.max_turn_rate
@@ -396,7 +322,13 @@ class Telemetry:
             _THROTTLE: throttle,
             _STEERING: steer,
         }
-        for i, function, trim, up, down in self._motor_map():
+        for i in range(len(out)):
+            n = i + 1
+            function = int(p.get(f"SERVO{n}_FUNCTION"))
+            if function not in mix:
+                continue
+            trim = p.get(f"SERVO{n}_TRIM")
+            up, down = p.get(f"SERVO{n}_MAX") - trim, trim - p.get(f"SERVO{n}_MIN")
             x = max(-1.0, min(1.0, mix[function]))
             out[i] = round(trim + x * (up if x > 0 else down))
         return out
@@ -427,7 +359,7 @@ class Telemetry:
         sim = self.sim
         if not sim.ekf_ready:
             return None
-        hx, hy = sim.autopilot.home_xy
+        hx, hy = self.autopilot.home_xy
         lat, lon = sim.geo.to_global(hx, hy)
         return HOME_POSITION(
             lat, lon, sim.geo.alt_mm, hx, hy, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0

@@ -27,14 +27,11 @@ class VirtualEndpoint:
         self._closed = False
 
     def _check(self) -> None:
-        if self._closed or self.link.closed:
-            self._refuse()
-
-    def _refuse(self) -> None:
         if self._closed:
             raise ConnectionError("virtual link is closed")
-        # the simulator dropped the link (fault injection: disconnect), like a TCP reset
-        raise ConnectionResetError("simulator closed the link")
+        if self.link.closed:
+            # the simulator dropped the link (fault injection: disconnect), like a TCP reset
+            raise ConnectionResetError("simulator closed the link")
 
     def write(self, data: bytes) -> None:
         """Client -> simulator MAVLink bytes, handled at once at the current sim time."""
@@ -43,19 +40,15 @@ class VirtualEndpoint:
 
     def read(self) -> bytes:
         """Simulator -> client bytes ready now; b'' if none."""
-        link = self.link
-        if self._closed or link.closed:  # _check(), inline: read and wait run every tick
-            self._refuse()
-        return link.take() if link._out else b""  # the companion reads twice a tick
+        self._check()
+        return self.link.take()
 
     def wait(self, timeout_s: float) -> None:
         """Nothing to read: advance the simulation one tick (no-op for timeout_s <= 0 or when
         bytes are already waiting)."""
-        link = self.link
-        if self._closed or link.closed:
-            self._refuse()
-        if timeout_s > 0 and not link._out:  # not link.pending(), without the call
-            self._sitl.sim.step()  # VirtualSitl.step, one call shorter
+        self._check()
+        if timeout_s > 0 and not self.link.pending():
+            self._sitl.step()
 
     def close(self) -> None:
         if not self._closed:

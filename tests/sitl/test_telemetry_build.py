@@ -1,6 +1,6 @@
-"""Telemetry.build keeps no per-tick cache: that is exact only because every builder is a pure
-function of the simulator's state. Checked on a moving, sensing, armed rover: each builder
-called again in the same tick, and again after serving the links, gives the same payload."""
+"""Every telemetry builder is a pure function of the vehicle's state, so two links (or a stream
+and a request) in one tick get the same message. Checked on a moving, sensing, armed rover:
+each builder called twice after serving the links gives the same payload."""
 
 from __future__ import annotations
 
@@ -33,12 +33,11 @@ def test_every_builder_is_a_pure_function_of_the_state() -> None:
         for msgid in tel.builders:
             first = tel.build(msgid)
             again = tel.build(msgid)
-            direct = tel.builders_now()[msgid]()  # what Simulator._serve calls
             if first is None:
-                assert again is None and direct is None
+                assert again is None
                 continue
             seen.add(msgid)
-            assert first.payload == again.payload == direct.payload, msgid
+            assert first.payload == again.payload, msgid
         for link in links:
             link.take()
     assert seen == set(tel.builders)  # every builder gave a message at some point
