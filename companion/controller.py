@@ -260,10 +260,11 @@ class _Run:
             v.set_target(target, 0.0)
             self.latency_s.append(time.perf_counter() - wall0)
             look_from = self._look_ahead()  # the head move overlaps the turn
-            # bound once: the predicate is polled after every message
-            heading, tolerance, stop = v.heading_deg, st.turn_tolerance_deg, self.stop_requested
             turned = v.wait_until(
-                lambda: abs(heading_error_deg(target, heading())) <= tolerance or stop(),
+                lambda: (
+                    abs(heading_error_deg(target, v.heading_deg())) <= st.turn_tolerance_deg
+                    or self.stop_requested()
+                ),
                 st.turn_timeout_s,
             )
             self._check_stop()
@@ -274,16 +275,14 @@ class _Run:
         v.set_target(target, speed)
         t_drive = v.time_s or 0.0
         end = t_drive + m.step_s
-        rng = self.sensors.range
-        zone0_cm, stop = m.zone0_cm, self.stop_requested  # bound once: polled per message
 
         def blocked() -> bool:
             if look_from is None:
                 return False  # the head is not looking ahead: no cut-short evidence
-            r = rng.latest
-            return r is not None and r.time_s >= look_from and r.value <= zone0_cm
+            r = self.sensors.range.latest
+            return r is not None and r.time_s >= look_from and r.value <= m.zone0_cm
 
-        v.wait_until(lambda: (v.time_s or 0.0) >= end or blocked() or stop(),
+        v.wait_until(lambda: (v.time_s or 0.0) >= end or blocked() or self.stop_requested(),
                      m.step_s + 1.0)  # fmt: skip
         cut = blocked()
         v.set_target(target, 0.0)
@@ -323,8 +322,7 @@ class _Run:
         arrived, between two polls) waits for the next message. Once yes, always yes."""
         if self.stop_after_messages is not None:
             return True
-        link = self.vehicle.link  # messages_consumed(), inline: polled after every message
-        consumed = self._earlier_received + link.counters.received - link.queued
+        consumed = self.messages_consumed()
         if not self._stop_source() or consumed == self._no_stop_at:
             self._no_stop_at = consumed
             return False

@@ -7,14 +7,12 @@ vehicle time (time_boot_ms) it was measured at, so the head can insist on fresh 
 
 from __future__ import annotations
 
-import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
-from filterpy.common import inv_diagonal
 from filterpy.kalman import KalmanFilter
 
 from companion.config import BatteryConfig, LightConfig, RangeConfig, SensorsConfig
@@ -25,18 +23,10 @@ _MS_PER_S = 1000.0
 
 
 class Sample(NamedTuple):
-    """One reading and the vehicle time (s) it was measured at.
-
-    Immutable, and a tuple: built for every DISTANCE_SENSOR and light message (40 a second),
-    where a frozen dataclass's per-field object.__setattr__ costs twice the construction."""
+    """One reading and the vehicle time (s) it was measured at."""
 
     time_s: float
     value: float
-
-
-# Sample((t, v)) without NamedTuple's Python-level __new__: the same tuple subclass instance,
-# one C call (40 samples a second)
-_sample = functools.partial(tuple.__new__, Sample)
 
 
 class BatteryMonitor:
@@ -92,15 +82,10 @@ class BatteryMonitor:
             kf.P *= cfg.measurement_noise_v2
             kf.R *= cfg.measurement_noise_v2
             kf.Q *= cfg.process_noise_v2
-            # S = HPH' + R is 1x1: filterpy's own diagonal inverse is exactly 1/S there, as
-            # numpy.linalg.inv is (tests/unit/test_sensors_fast.py), without LAPACK's overhead
-            kf.inv = inv_diagonal
             self._kf = kf
         else:
-            kf = self._kf
-            kf.predict()
-            # z already a (1, 1) column: passing H skips filterpy's reshape_z, a no-op here
-            kf.update(np.array([[volts]]), H=kf.H)
+            self._kf.predict()
+            self._kf.update(np.array([[volts]]))
         v = self.voltage
         assert v is not None
         if self.low:
@@ -122,20 +107,16 @@ class Rangefinder:
         self.config = config
         self.latest: Sample | None = None
         self.rejected = 0
-        # read on every message (20 a second); the configuration is frozen
-        self._sensor_id = config.sensor_id
-        self._max_cm = config.max_range_cm
 
     def on_distance_sensor(self, msg: Any) -> None:
-        if msg.id != self._sensor_id:
+        if msg.id != self.config.sensor_id:
             return
-        max_cm = self._max_cm
+        max_cm = self.config.max_range_cm
         cm = float(msg.current_distance)
         hw_max = float(msg.max_distance) if msg.max_distance > 0 else max_cm
         if cm <= 0 or cm >= UINT16_MAX or cm > hw_max:
             cm = max_cm
-        # min(cm, max_cm) without the call: max_cm only when it is the smaller
-        self.latest = _sample((msg.time_boot_ms / _MS_PER_S, max_cm if max_cm < cm else cm))
+        self.latest = Sample(msg.time_boot_ms / _MS_PER_S, min(cm, max_cm))
 
 
 class LightSource(ABC):
@@ -162,28 +143,21 @@ class NamedValueFloatLight(LightSource):
         self._latest: Sample | None = None
         self.rejected = 0
         self.other_names = 0  # NAMED_VALUE_FLOATs of other names (other scripts): ignored
-        # read on every message (20 a second); the configuration is frozen
-        self._name = config.name
-        self._max_value = config.max_value
-        # a received name equal to ours needs no decoding or stripping, unless ours ends in
-        # NULs (stripping removes them: then only the full comparison below is right)
-        self._equal_name_suffices = not config.name.endswith("\x00")
 
     def on_message(self, msg: Any) -> None:
         if msg.get_type() != "NAMED_VALUE_FLOAT":
             return
         name = msg.name
-        if name != self._name or not self._equal_name_suffices:
-            if isinstance(name, bytes):
-                name = name.decode("ascii", "replace")
-            if name.rstrip("\x00") != self._name:
-                self.other_names += 1
-                return
+        if isinstance(name, bytes):
+            name = name.decode("ascii", "replace")
+        if name.rstrip("\x00") != self.config.name:
+            self.other_names += 1
+            return
         value = float(msg.value)
-        if not math.isfinite(value) or not 0.0 <= value <= self._max_value:
+        if not math.isfinite(value) or not 0.0 <= value <= self.config.max_value:
             self.rejected += 1
             return
-        self._latest = _sample((msg.time_boot_ms / _MS_PER_S, value))
+        self._latest = Sample(msg.time_boot_ms / _MS_PER_S, value)
 
     def latest(self, vehicle_time_s: float) -> Sample | None:
         return self._latest

@@ -7,7 +7,6 @@ lives in mission/ (replay); pymavlink's mavlogdump.py and MAVExplorer open the f
 
 from __future__ import annotations
 
-import math
 import struct
 import time
 from collections.abc import Callable
@@ -16,9 +15,6 @@ from typing import BinaryIO
 
 _STAMP = struct.Struct(">Q")
 _US_PER_S = 1_000_000
-# int() of the stamp: math.trunc truncates a number exactly as int() does, without a call of
-# the int type's constructor (~500 instructions of a packet's ~4,200)
-_trunc = math.trunc
 
 
 class TlogWriter:
@@ -36,7 +32,7 @@ class TlogWriter:
         """Write one packet stamped with the wall clock now."""
         if self._file is None:
             raise ValueError(f"tlog {self.path} is closed")
-        self._file.write(_STAMP.pack(_trunc(self._clock() * _US_PER_S)) + data)
+        self._file.write(_STAMP.pack(int(self._clock() * _US_PER_S)) + data)
         self.packets += 1
 
     def flush(self) -> None:

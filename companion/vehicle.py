@@ -62,8 +62,6 @@ def _hud_sane(msg: Any) -> bool:
 # per message type: what a healthy autopilot's message satisfies; others are dropped whole
 # (a non-finite ATTITUDE would become a NaN heading, and a NaN setpoint)
 _SANE: dict[str, Callable[[Any], bool]] = {"ATTITUDE": _attitude_sane, "VFR_HUD": _hud_sane}
-# a message type's plausibility check (None: none) and its handlers, in order
-_Route = tuple[Callable[[Any], bool] | None, tuple[Callable[[Any], None], ...]]
 
 
 class VehicleError(Exception):
@@ -199,77 +197,68 @@ class Vehicle:
             "STATUSTEXT": self._on_statustext,
             "PARAM_VALUE": self._on_param,
         }
-        # message type -> its check and handlers (see _route), filled in as types first arrive
-        self._routes: dict[str, _Route] = {}
-        # the figures every pump reads (the configuration is frozen)
-        self._poll_s = config.link.poll_s
-        self._link_loss_timeout_s = config.link.link_loss_timeout_s
-        self._clock_leap_s = config.link.clock_leap_s
-        self._clock_leap_confirm = config.link.clock_leap_confirm
-        self._stall_timeout_s = config.watchdog.stall_timeout_s
 
     # -- the pump ---------------------------------------------------------------------------
 
     def pump(self) -> Any:
         """Read at most one message and keep the invariants (keep-alive, control, clock)."""
         now = self._wall()
-        # _check_watchdog(now), inline: this runs for every message and every empty poll
-        last, self._last_pump_wall = self._last_pump_wall, now
-        if self.in_control and last is not None and now - last > self._stall_timeout_s > 0:
-            self._stalled(now - last)
+        self._check_watchdog(now)
         if now >= self._next_hb_wall:
             self._send_heartbeat()
             self._next_hb_wall = now + self._hb_period
-        msg = self.link.recv(self._poll_s)
+        msg = self.link.recv(self.config.link.poll_s)
         if msg is None:
             self._check_link_alive()
             return None
         self._last_rx_wall = self._wall()
-        mtype = msg._type  # what get_type() returns (the link hands out pymavlink messages)
-        sane, handlers = self._routes.get(mtype) or self._route(mtype)
-        if sane is not None and not sane(msg):
+        mtype = msg.get_type()
+        if not self._plausible(msg, mtype):
             self.telemetry_rejected += 1
             return None
-        t = vars(msg).get("time_boot_ms")  # a field: in the instance dict when the type has it
-        time_s = self.time_s
-        if t is not None:
-            t_s = t / 1000.0
-            if time_s is not None:  # (the first clock is taken: no run is pending before it)
-                leap_s = self._clock_leap_s
-                if t_s > time_s + leap_s:  # far ahead: dropped until confirmed
-                    if not self._agreeing(self._leap, t_s):
-                        self.telemetry_rejected += 1
-                        return None
-                else:
-                    if self._leap:
-                        self._leap.clear()
-                    if t_s < time_s - leap_s:  # far behind: kept; re-based once confirmed
-                        if self._agreeing(self._behind, t_s):
-                            time_s = self._rebase(t_s)
-                    elif self._behind:
-                        self._behind.clear()
-            if time_s is None or t_s > time_s:
-                self.time_s = time_s = t_s
         self.last[mtype] = msg
-        for handler in handlers:
-            handler(msg)
+        for handler in (self._handlers.get(mtype), self.sensors.handler_for(mtype)):
+            if handler is not None:
+                handler(msg)
         if (
             self.in_control
             and self.setpoint is not None
-            and time_s is not None  # (no handler moves the clock: this is self.time_s)
-            and time_s >= self._next_keepalive
+            and self.time_s is not None
+            and self.time_s >= self._next_keepalive
         ):
             self._send_setpoint()  # the keep-alive is due by the vehicle clock
         return msg
 
-    def _route(self, mtype: str) -> _Route:
-        """What a message type meets: its plausibility check (see `_SANE`), then its handlers
-        in order, the facade's and then the sensors'."""
-        handlers = (self._handlers.get(mtype), self.sensors.handler_for(mtype))
+    def _plausible(self, msg: Any, mtype: str) -> bool:
+        """Whether a message is one a healthy autopilot sends (see `_SANE` and
+        `_heartbeat_plausible`) and its time_boot_ms, if it has one, is taken by the clock."""
         sane = self._heartbeat_plausible if mtype == "HEARTBEAT" else _SANE.get(mtype)
-        route = (sane, tuple(h for h in handlers if h is not None))
-        self._routes[mtype] = route
-        return route
+        if sane is not None and not sane(msg):
+            return False
+        t = getattr(msg, "time_boot_ms", None)
+        return t is None or self._take_time(t / 1000.0)
+
+    def _take_time(self, t_s: float) -> bool:
+        """Move the vehicle clock on to a message's time `t_s`; False for a message to drop.
+
+        A time far ahead is dropped until confirmed (`_agreeing`); far behind is kept and
+        re-bases the clock once confirmed (`_rebase`); the clock never runs backwards else."""
+        if self.time_s is None:
+            self.time_s = t_s  # the first clock is taken: no run is pending before it
+            return True
+        leap_s = self.config.link.clock_leap_s
+        if t_s > self.time_s + leap_s:
+            if not self._agreeing(self._leap, t_s):
+                return False
+        else:
+            self._leap.clear()
+            if t_s < self.time_s - leap_s:
+                if self._agreeing(self._behind, t_s):
+                    self._rebase(t_s)
+            else:
+                self._behind.clear()
+        self.time_s = max(self.time_s, t_s)
+        return True
 
     def _heartbeat_plausible(self, msg: Any) -> bool:
         """Whether an autopilot HEARTBEAT is one this vehicle could send: its type and
@@ -291,9 +280,10 @@ class Vehicle:
 
     def _check_link_alive(self) -> None:
         """After an empty receive: LinkLost once the autopilot has been silent too long."""
-        if self._wall() - self._last_rx_wall > self._link_loss_timeout_s:
+        timeout_s = self.config.link.link_loss_timeout_s
+        if self._wall() - self._last_rx_wall > timeout_s:
             self.in_control = False
-            raise LinkLost(f"no message from the autopilot for {self._link_loss_timeout_s} s")
+            raise LinkLost(f"no message from the autopilot for {timeout_s} s")
 
     def _agreeing(self, run: list[float], t_s: float) -> bool:
         """Whether a time_boot_ms jump to `t_s` (s) counts, once `clock_leap_confirm`
@@ -307,33 +297,34 @@ class Vehicle:
         reboot (time_boot_ms from 0) or a garbage first clock looks like: those messages are
         kept, and the clock is re-based once enough agree (`_rebase`).
         """
-        if run and abs(t_s - run[-1]) > self._clock_leap_s:
+        if run and abs(t_s - run[-1]) > self.config.link.clock_leap_s:
             run.clear()
         run.append(t_s)
-        if len(run) >= self._clock_leap_confirm:
+        if len(run) >= self.config.link.clock_leap_confirm:
             run.clear()
             return True
         return False
 
-    def _rebase(self, t_s: float) -> float:
+    def _rebase(self, t_s: float) -> None:
         """Move the vehicle clock back to `t_s`: without it every vehicle-time wait would
         hang after an autopilot reboot. Waits in progress restart their timeout on the new
         clock (`wait_until`), a `sleep` ends, and the setpoint keep-alive is due at once."""
         self.time_s = t_s
         self.clock_rebases += 1
         self._next_keepalive = t_s
-        return t_s
 
     def _check_watchdog(self, now: float) -> None:
         last, self._last_pump_wall = self._last_pump_wall, now
-        if self.in_control and last is not None and now - last > self._stall_timeout_s > 0:
+        limit_s = self.config.watchdog.stall_timeout_s
+        if self.in_control and last is not None and now - last > limit_s > 0:
             self._stalled(now - last)
 
     def _stalled(self, gap_s: float) -> None:
         """The loop went `gap_s` without a pump while in control: stop sending."""
         self.stalls += 1
         self.in_control = False  # nothing more is sent: the autopilot's failsafes act
-        raise WatchdogStall(f"control loop stalled {gap_s:.1f} s (limit {self._stall_timeout_s} s)")
+        limit_s = self.config.watchdog.stall_timeout_s
+        raise WatchdogStall(f"control loop stalled {gap_s:.1f} s (limit {limit_s} s)")
 
     def kick(self) -> None:
         """Tell the watchdog the loop is alive (between pumps of a long computation)."""
@@ -346,9 +337,8 @@ class Vehicle:
         start = self.time_s
         rebases = self.clock_rebases
         wall_start = self._wall()
-        pump = self.pump  # bound once: this loop runs for every message
         while True:
-            pump()
+            self.pump()
             if predicate():
                 return True
             time_s = self.time_s
@@ -769,7 +759,7 @@ class Vehicle:
         """Current heading, 0..360 clockwise from north (ATTITUDE yaw, else VFR_HUD)."""
         att = self.last.get("ATTITUDE")
         if att is not None:
-            return math.degrees(att.yaw) % 360.0  # wrap_deg, inline: polled after every message
+            return wrap_deg(math.degrees(att.yaw))
         hud = self.last.get("VFR_HUD")
         if hud is not None:
             return wrap_deg(float(hud.heading))

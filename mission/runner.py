@@ -9,7 +9,6 @@ by what the companion believes.
 
 from __future__ import annotations
 
-import functools
 import json
 import time
 import tomllib
@@ -186,7 +185,7 @@ def run_once(
     )
     sim_config = _overlay(RUNNER_SIM_CONFIG, settings.get("sim") or {})
     sim = VirtualSitl(m, seed=int(sim_seed), config=sim_config)
-    core = sim.sim  # read directly by the callbacks below, polled after every message
+    core = sim.sim
     link = VirtualLink(sim.connect())
     low_battery = 0
 
@@ -210,7 +209,7 @@ def run_once(
                 # the simulator's clock stands in for the wall clock: the heartbeat, link-loss
                 # and watchdog timers then tick with the run, so a loaded machine cannot change
                 # what is sent (the tlog is the same bytes for the same seed) or end a run
-                wall_clock=functools.partial(getattr, core, "time_s"),  # no Python frame
+                wall_clock=lambda: core.time_s,
             )
     finally:
         link.close()

@@ -117,7 +117,7 @@ def test_range_nothing_seen_is_max_range_never_zero():
 def test_light_by_name_with_invalid_values_rejected():
     s = make()
     s.on_message(light(500.0, b"OTHER"))
-    assert s.light.latest(0.0) is None
+    assert s.light.latest(0.0) is None and s.light.other_names == 1
     for bad in (float("nan"), float("inf"), -1.0, 5000.0):
         s.on_message(light(bad))
     assert s.light.latest(0.0) is None and s.light.rejected == 4
