@@ -101,18 +101,36 @@ class Autopilot:
         self.servo_pwm = [0] * sim.cfg.servos.outputs
         self._deadband = math.radians(sim.cfg.rover.heading_deadband_deg)
         self._gain = sim.cfg.rover.heading_gain_per_s
+        self._params_read = -1  # the parameter table's revision the figures below are from
+        self._read_params()
+
+    def _read_params(self) -> None:
+        """The parameters the control loop uses, read again after any of them changed (as
+        ArduPilot's controllers hold their parameters, not look them up on every loop)."""
+        p = self.sim.params
+        if p.revision == self._params_read:
+            return
+        self._params_read = p.revision
+        self._max_rate = math.radians(p.get("ATC_STR_RAT_MAX"))
+        self._accel = p.get("ATC_ACCEL_MAX")
+        self._decel = p.get("ATC_DECEL_MAX")
+        self._wp_radius = p.get("WP_RADIUS")
+        self._failsafes_enabled = bool(
+            p.get("FS_GCS_ENABLE") or p.get("BATT_LOW_VOLT") > 0 or p.get("BATT_CRT_VOLT") > 0
+        )
 
     # --- state -------------------------------------------------------------------------------
+
+    @property
+    def max_turn_rate(self) -> float:
+        """ATC_STR_RAT_MAX in rad/s (what full steering output means)."""
+        self._read_params()
+        return self._max_rate
 
     @property
     def mode_name(self) -> str:
         """The Rover mode's name (MANUAL, HOLD, GUIDED, ...)."""
         return MODES.get(self.mode, str(self.mode))
-
-    @property
-    def max_turn_rate(self) -> float:
-        """ATC_STR_RAT_MAX in rad/s (what full steering output means)."""
-        return math.radians(self.sim.params.get("ATC_STR_RAT_MAX"))
 
     def base_mode(self) -> int:
         """HEARTBEAT base_mode as GCS_MAVLINK_Rover::base_mode builds it."""
@@ -373,7 +391,9 @@ class Autopilot:
     def demand(self, dt: float) -> tuple[float, float]:
         """(speed m/s, turn rate rad/s) asked of the motors this tick, rate-limited."""
         sim = self.sim
-        self._check_failsafes()
+        self._read_params()
+        if self._failsafes_enabled:
+            self._check_failsafes()
         want_speed, want_rate = 0.0, 0.0
         t = self.target
         if t is not None:
@@ -383,12 +403,12 @@ class Autopilot:
                 self.target = t = None
         if self.armed and sim.ekf_ready:
             want_speed, want_rate = self._guidance(t)
-        max_rate = self.max_turn_rate
+        max_rate = self._max_rate
         want_rate = max(-max_rate, min(max_rate, want_rate))
         # speed ramp: ATC_ACCEL_MAX speeding up, ATC_DECEL_MAX slowing down
         cur = self.speed_demand
         slowing = abs(want_speed) < abs(cur) or want_speed * cur < 0
-        step = sim.params.get("ATC_DECEL_MAX" if slowing else "ATC_ACCEL_MAX") * dt
+        step = (self._decel if slowing else self._accel) * dt
         self.speed_demand = cur + max(-step, min(step, want_speed - cur))
         return self.speed_demand, want_rate
 
@@ -408,7 +428,7 @@ class Autopilot:
     def _to_point(self, x: float, y: float, speed: float) -> tuple[float, float]:
         body = self.sim.body
         dx, dy = x - body.x, y - body.y
-        if math.hypot(dx, dy) <= self.sim.params.get("WP_RADIUS"):
+        if math.hypot(dx, dy) <= self._wp_radius:
             return 0.0, 0.0
         err = wrap_pi(math.atan2(dy, dx) - body.heading)
         # slow down for big heading errors so a skid-steer pivots before it drives

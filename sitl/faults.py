@@ -30,17 +30,21 @@ class FaultInjector:
         self.cfg = cfg
 
     @property
-    def active(self) -> bool:
-        """Whether any fault is configured (without one, every packet passes untouched)."""
-        c = self.cfg
-        return bool(
-            c.drop_out
-            or c.drop_in
-            or c.corrupt_out
-            or c.corrupt_in
-            or c.delay_s
-            or c.disconnect_after_s
-            or c.outage_s
+    def cfg(self) -> FaultsSection:
+        return self._cfg
+
+    @cfg.setter
+    def cfg(self, cfg: FaultsSection) -> None:
+        self._cfg = cfg
+        # whether any fault is configured: without one every packet passes untouched
+        self.active = bool(
+            cfg.drop_out
+            or cfg.drop_in
+            or cfg.corrupt_out
+            or cfg.corrupt_in
+            or cfg.delay_s
+            or cfg.disconnect_after_s
+            or cfg.outage_s
         )
 
     def in_outage(self, now: float) -> bool:

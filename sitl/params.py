@@ -41,6 +41,7 @@ class ParamStore:
             )
         self._names = list(self._values)
         self._index = {name: i for i, name in enumerate(self._names)}
+        self.revision = 0  # counts the changes (a reader of a parameter knows to read it again)
 
     @staticmethod
     def _check_name(name: str) -> None:
@@ -63,6 +64,7 @@ class ParamStore:
         if self._types[name] != mav.MAV_PARAM_TYPE_REAL32:
             value = float(round(value))
         self._values[name] = float(value)
+        self.revision += 1
         return True
 
     def entry(self, key: str | int) -> tuple[str, float, int, int] | None:

@@ -30,6 +30,8 @@ class RoverBody:
         self.contacts = 0  # obstacle contacts (rising edges)
         self.in_contact = False
         self.distance_m = 0.0  # odometer
+        self._turn_accel = math.radians(cfg.turn_accel_dps2)  # rad/s²
+        self._max_steer_tan = math.tan(math.radians(cfg.max_steer_deg))
 
     @property
     def heading_deg(self) -> float:
@@ -50,10 +52,10 @@ class RoverBody:
         want = turn_rate * terrain.turn_traction
         if cfg.frame != "skid":
             # Ackermann: the turn rate follows from speed and steering lock; none when stopped
-            limit = abs(v) * math.tan(math.radians(cfg.max_steer_deg)) / cfg.wheelbase_m
+            limit = abs(v) * self._max_steer_tan / cfg.wheelbase_m
             want = _clamp(want, limit)
         # the turn rate follows the demand at the turn acceleration (inertia of the turn)
-        self.turn_rate += _clamp(want - self.turn_rate, math.radians(cfg.turn_accel_dps2) * dt)
+        self.turn_rate += _clamp(want - self.turn_rate, self._turn_accel * dt)
         self.speed = v
         if v == 0.0 and self.turn_rate == 0.0:
             return
