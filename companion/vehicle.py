@@ -326,10 +326,6 @@ class Vehicle:
         limit_s = self.config.watchdog.stall_timeout_s
         raise WatchdogStall(f"control loop stalled {gap_s:.1f} s (limit {limit_s} s)")
 
-    def kick(self) -> None:
-        """Tell the watchdog the loop is alive (between pumps of a long computation)."""
-        self._last_pump_wall = self._wall()
-
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Pump until `predicate()` or `timeout_s` of vehicle time have passed."""
         if predicate():
