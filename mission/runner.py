@@ -9,7 +9,6 @@ by what the companion believes.
 
 from __future__ import annotations
 
-import functools
 import json
 import time
 import tomllib
@@ -174,7 +173,7 @@ def virtual_vehicle(
         VirtualLink(sim.connect()),
         {
             "stop_requested": lambda: core.time_s >= time_limit_s,
-            "wall_clock": functools.partial(getattr, core, "time_s"),
+            "wall_clock": lambda: core.time_s,
             "connect_url": f"virtual:{mission.name}?seed={sim_seed}",
         },
     )

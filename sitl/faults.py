@@ -36,7 +36,7 @@ class FaultInjector:
     @cfg.setter
     def cfg(self, cfg: FaultsSection) -> None:
         self._cfg = cfg
-        # checked for every packet: a plain attribute, recomputed only when faults change
+        # whether any fault is configured: without one every packet passes untouched
         self.active = bool(
             cfg.drop_out
             or cfg.drop_in

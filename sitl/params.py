@@ -41,7 +41,7 @@ class ParamStore:
             )
         self._names = list(self._values)
         self._index = {name: i for i, name in enumerate(self._names)}
-        self.revision = 0  # bumps on every change: cached derived values re-read when it moves
+        self.revision = 0  # counts the changes (a reader of a parameter knows to read it again)
 
     @staticmethod
     def _check_name(name: str) -> None:
