@@ -132,9 +132,10 @@ def check_learner_targets(
     baseline = targets["baseline_method"]
     confidence = float(camp["confidence"])
     by_key = {(c.mission, c.method): c for c in cells}
-    mine = [c for c in cells if c.method == REFERENCE_METHOD]
+    judged_missions = set(camp["learner_target_missions"])
+    mine = [c for c in cells if c.method == REFERENCE_METHOD and c.mission in judged_missions]
     if not mine:
-        return [TargetCheck("learner targets", None, "no `humaq` runs in this report")]
+        return [TargetCheck("learner targets", None, "no `humaq` runs on a target mission")]
     checks: list[TargetCheck] = []
     for h in mine:
         m, k, last_name = h.mission, len(h.sets) - 1, h.last_name

@@ -120,6 +120,10 @@ def test_learner_targets_met_and_missed_with_numbers() -> None:
     assert len(reached) == 2 and all(c.met for c in reached)
     few = check_learner_targets(summarize(_campaign(3, 5)), [], settings)
     assert all(c.met is None for c in few) and "only 3 trials" in few[0].detail
+    battery = check_learner_targets(
+        summarize(_campaign(20, 5, mission="low_battery")), [], settings
+    )
+    assert battery[0].met is None and "target mission" in battery[0].detail  # reported, not judged
 
 
 def test_figure_error_bars_stay_in_range_and_titles_fit() -> None:
