@@ -6,8 +6,8 @@ Printed side by side (nothing asserted: machines are noisy; medians of --repeat 
 1. One run (`mission.runner.run_once`, HuMAQ, the campaign's settings): sim-s per wall-s.
 2. The same run split by plain perf_counter timers: the simulator's step() and receive(),
    the companion's byte parsing (Link._feed), and the rest of the companion; per message.
-3. The codec alone, per message: the companion's frame decode (companion.mavframe, beside
-   pymavlink's decode) and the simulator's frame encode (sitl.link.frame_v2).
+3. The codec alone, per message: mavwire's frame decode (beside pymavlink's decode) and
+   mavwire's frame encode (beside pymavlink's pack).
 4. K worker processes (multiprocessing), each doing whole runs, a pool of 1 and a pool of K in
    turn for --repeat rounds: total and per-worker rates, and K workers over 1 (medians).
 5. With --python PATH, repeatable (another install of the project: the compiled build in its
@@ -48,12 +48,11 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import companion.link as clink
+import mavwire
 import sitl.simulator as ssim
-from companion.mavframe import FastDecoder
 from mission.campaign import load_settings
 from mission.methods import build_policy
 from mission.runner import run_once
-from sitl.link import frame_v2
 
 
 def one_run(mission: str, seed: int) -> tuple[float, float, int]:
@@ -124,16 +123,15 @@ def codec() -> None:
         enc.named_value_float_encode(1234, b"LIGHT", 512.0),
         enc.distance_sensor_encode(5, 3, 255, 100, 1, 0, 0, 0),
     ]
-    fast = FastDecoder()
     n = 20000
-    print("== codec per message (us): companion decode (mavframe) | pymavlink decode | sitl encode")
+    print("== codec per message (us): mavwire decode | pymavlink decode | mavwire encode")
     for msg in msgs:
         frame = bytes(msg.pack(enc))
         times = []
         for fn in (
-            lambda f=frame: fast.decode(f),
+            lambda f=frame: mavwire.decode(f),
             lambda f=frame: enc.decode(bytearray(f)),
-            lambda m=msg: (m.__dict__.pop("_sitl_payload", None), frame_v2(m, 1, 1, 1)),
+            lambda m=msg: mavwire.encode(m, 1, 1, 1),
         ):
             t = time.perf_counter()
             for _ in range(n):

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import select
 import socket
 import time
@@ -27,7 +26,7 @@ from typing import Any, Protocol, TypeAlias
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.mavframe import V2_HEADER, FastDecoder, FastEncoder
+import mavwire
 
 # pymavlink's message base class; pymavlink is untyped, so Any to the type checker
 MAVLinkMessage: TypeAlias = mavlink.MAVLink_message
@@ -36,20 +35,9 @@ MAVLinkMessage: TypeAlias = mavlink.MAVLink_message
 _SIGNING_EPOCH_S = 1420070400
 _SIGNING_TICKS_PER_S = 100_000
 _READ_CHUNK = 65536
-_V1 = mavlink.PROTOCOL_MARKER_V1
-_V2 = mavlink.PROTOCOL_MARKER_V2
-_MAGIC = re.compile(b"[\xfd\xfe]")  # where pymavlink's parser ends a run of junk bytes
-_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
-# a frame's bytes around its payload: header (magic included) and CRC, and the signature
-_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2
-_V2_SIGNED_OVERHEAD = _V2_OVERHEAD + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-_V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
-_DECODER = FastDecoder()  # plans are per message type, shared by every link
-_ENCODER = FastEncoder()  # likewise (each send reads the link's own MAVLink object)
-_HEADER_V2 = mavlink.HEADER_LEN_V2
-# a frame's payload length byte; MAVLink2's incompat flags
-_LENGTH_AT = 1
-_FLAGS_AT = 2
+_SEQ_MOD = 256  # MAVLink's sequence number is one byte
+_BAD_DATA = mavlink.MAVLink_bad_data  # junk, CRC errors, refused signatures
+_UNKNOWN = mavlink.MAVLink_unknown  # a message id the dialect does not define
 
 
 class LinkError(Exception):
@@ -143,17 +131,6 @@ def load_signing_key(key_file: str | None, key_env: str | None) -> bytes | None:
     return None
 
 
-class _EncoderFile:
-    """The `file` pymavlink's encoder writes packed frames to: forwards to the link."""
-
-    def __init__(self, link: Link) -> None:
-        self._link = link
-
-    def write(self, data: bytes) -> None:
-        # (pymavlink writes a bytearray, the fast encoder bytes: those need no copy)
-        self._link._write(data if type(data) is bytes else bytes(data))
-
-
 class Link(ABC):
     """A MAVLink link with the companion's identity; see the module docstring."""
 
@@ -168,11 +145,12 @@ class Link(ABC):
         self.counters = LinkCounters()
         self.recorder = recorder
         self.mav = mavlink.MAVLink(
-            _EncoderFile(self), srcSystem=self.identity.sysid, srcComponent=self.identity.compid
+            None, srcSystem=self.identity.sysid, srcComponent=self.identity.compid
         )
         self.mav.robust_parsing = True  # junk and CRC errors become BAD_DATA, never exceptions
+        self._parser = mavwire.Parser(self.mav)
+        self._source = (self.identity.target_sysid, self.identity.target_compid)
         self._pending: deque[MAVLinkMessage] = deque()
-        self._rx = b""  # an incomplete frame at the end of the last read (see _feed)
         self._closed = False
         self._seen_badsig = 0
         if signing is not None:
@@ -182,19 +160,22 @@ class Link(ABC):
 
     def send(self, msg: MAVLinkMessage) -> None:
         """Encode `msg` with the companion identity (signed if configured) and send it."""
+        mav = self.mav
         try:
             if self._closed:
                 raise LinkLost("send on a closed link")
-            frame = _ENCODER.send_frame(self.mav, msg)  # unsigned MAVLink2: the same, faster
-            if frame is None:
-                self.mav.send(msg)
+            if mav.signing.sign_outgoing:
+                frame = msg.pack(mav)  # pymavlink signs (timestamp, link id, SHA-256)
+            else:
+                frame = mavwire.encode(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+            self._write(frame)
+            mav.seq = (mav.seq + 1) % _SEQ_MOD
         except LinkLost as exc:
             exc.sending = msg.get_type()
             raise
         self.counters.sent += 1
         if self.recorder is not None:
-            # (the encoder's frame is the bytes of the message's _msgbuf)
-            self.recorder.write_packet(frame if frame is not None else bytes(msg.get_msgbuf()))
+            self.recorder.write_packet(frame)
 
     def recv(self, timeout_s: float) -> MAVLinkMessage | None:
         """The next accepted message, waiting up to `timeout_s`; None if none arrived.
@@ -259,123 +240,32 @@ class Link(ABC):
 
     # -- parsing, filtering, signing --------------------------------------------------------
 
-    def _accept(self, msg: Any) -> None:
-        """Sort one message of pymavlink's parser: bad, unknown, foreign, or ours."""
-        if msg.get_type() == "BAD_DATA":
-            self._count_bad(msg)
-        elif isinstance(msg, mavlink.MAVLink_unknown):
-            # a message id outside the dialect: nothing can use it, and one by_type and
-            # telemetry-cache entry per garbage id would grow without bound
-            self.counters.unknown_ignored += 1
-        elif msg.get_srcSystem() != self.identity.target_sysid or (
-            msg.get_srcComponent() != self.identity.target_compid
-        ):
-            self._foreign(msg)
-        else:
-            self._take(msg, bytes(msg.get_msgbuf()))
-
-    def _foreign(self, msg: Any) -> None:
-        """A well-formed message from a system we do not listen to: counted, not handed on."""
-        counters = self.counters
-        counters.foreign_ignored += 1
-        if msg.get_type() == "HEARTBEAT":
-            counters.foreign_heartbeats[(msg.get_srcSystem(), msg.get_srcComponent())] = msg.type
-
-    def _take(self, msg: Any, frame: bytes) -> None:
-        """An accepted message: counted, recorded (its frame, as received), queued."""
-        counters = self.counters
-        counters.received += 1
-        by_type = counters.by_type
-        mtype = msg._type  # what get_type() returns, without a call per message
-        by_type[mtype] = by_type.get(mtype, 0) + 1
-        if self.recorder is not None:
-            self.recorder.write_packet(frame)
-        self._pending.append(msg)
-
     def _feed(self, data: bytes) -> None:
-        """Parse one read: accepted messages queue up for `recv` and go to the tlog. The
-        messages are sorted as they come, exactly as `_accept` would sort what pymavlink's
-        parse_buffer returns for the read, faster.
-
-        With signing configured (pymavlink checks, or asks about, every frame's signature) or
-        bytes left in pymavlink's buffer, pymavlink's parser takes the read. Otherwise frames
-        are split by magic and length. Unsigned MAVLink2 frames of ids the dialect knows are
-        decoded whole by companion.mavframe (CRC checked) and sorted by their header bytes;
-        ours are taken as `_take` takes them (inline: this runs for every message).
-        Anything else (MAVLink1, signed, unknown id, bad CRC or flags, a run of junk bytes)
-        goes to pymavlink's parser alone, exactly the bytes it would consume for it, so its
-        BAD_DATA, MAVLink_unknown and signature bookkeeping stay its own and its buffer is
-        empty between calls. An incomplete frame at the end waits in `_rx` for the next read,
-        as in pymavlink's buffer.
-        """
+        """Parse one read: the autopilot's messages queue up for `recv` and go to the tlog;
+        bad frames, unknown ids and other systems' messages are counted."""
         counters = self.counters
         counters.bytes_received += len(data)
-        buf = data
-        if self._rx:
-            buf = self._rx + data
-            self._rx = b""
-        mav = self.mav
-        # (len(buf) - buf_index: pymavlink's buf_len(), without a call per read)
-        if mav.signing.secret_key is not None or len(mav.buf) - mav.buf_index:
-            for msg in mav.parse_buffer(buf) or ():
-                self._accept(msg)
-            return
-        decode = _DECODER.decode_v2_fields
-        header_at = V2_HEADER.unpack_from
-        identity = self.identity
-        tsys, tcomp = identity.target_sysid, identity.target_compid
-        by_type = counters.by_type
-        recorder = self.recorder
-        record = recorder.write_packet if recorder is not None else None
-        queue = self._pending.append
-        n = len(buf)
-        # taken: fast frames of ours (counted in `received` once, in the finally below);
-        # foreign_fast: other fast frames; slow_bytes: what pymavlink parsed itself
-        i = slow_bytes = taken = foreign_fast = 0
-        try:
-            while i < n:
-                if buf[i] == _V2 and n - i >= _HEADER_V2:
-                    _magic, mlen, flags, compat, seq, src, comp, low, high = header_at(buf, i)
-                    if not flags:  # unsigned, no other flags: decoded here (the usual case)
-                        end = i + mlen + _V2_OVERHEAD
-                        if end > n:
-                            break  # an incomplete frame
-                        frame = buf[i:end]
-                        try:  # None for an unknown id: pymavlink's, below
-                            msg = decode(frame, mlen, 0, compat, seq, src, comp, low | high << 16)
-                        except mavlink.MAVError:
-                            msg = None  # bad CRC: pymavlink reports it (BAD_DATA) below
-                        if msg is not None:
-                            i = end
-                            if src == tsys and comp == tcomp:
-                                taken += 1
-                                mtype = msg._type  # what get_type() returns
-                                try:
-                                    by_type[mtype] += 1
-                                except KeyError:
-                                    by_type[mtype] = 1
-                                if record is not None:
-                                    record(frame)
-                                queue(msg)
-                            else:
-                                foreign_fast += 1
-                                self._foreign(msg)
-                            continue
-                end = _slow_end(buf, i)
-                if end is None:
-                    break  # an incomplete frame
-                for msg in mav.parse_buffer(buf[i:end]) or ():
-                    self._accept(msg)
-                slow_bytes += end - i
-                i = end
-        finally:
-            counters.received += taken
-        if i < n:
-            self._rx = buf[i:]
-        # pymavlink's own counters, as if it had parsed the fast frames (the bytes before
-        # `i` that it did not parse) too
-        mav.total_bytes_received += i - slow_bytes
-        mav.total_packets_received += taken + foreign_fast
+        by_type, recorder, autopilot = counters.by_type, self.recorder, self._source
+        for msg in self._parser.parse(data):
+            header = msg.get_header()
+            source = (header.srcSystem, header.srcComponent)
+            if isinstance(msg, _BAD_DATA):
+                self._count_bad(msg)
+            elif isinstance(msg, _UNKNOWN):
+                # a message id outside the dialect: nothing can use it, and one by_type and
+                # telemetry-cache entry per garbage id would grow without bound
+                counters.unknown_ignored += 1
+            elif source != autopilot:
+                counters.foreign_ignored += 1
+                if msg.get_type() == "HEARTBEAT":  # says what is on the link instead
+                    counters.foreign_heartbeats[source] = msg.type
+            else:
+                counters.received += 1
+                mtype = msg.get_type()
+                by_type[mtype] = by_type.get(mtype, 0) + 1
+                if recorder is not None:
+                    recorder.write_packet(bytes(msg.get_msgbuf()))
+                self._pending.append(msg)
 
     def _count_bad(self, msg: Any) -> None:
         if getattr(msg, "reason", "") == "Invalid signature":
@@ -404,26 +294,7 @@ class Link(ABC):
             sig.allow_unsigned_callback = _refuse_unsigned
         else:
             sig.allow_unsigned_callback = _accept_unsigned
-        self.mav.check_signature = _hash_first(self.mav)  # type: ignore[method-assign]
-
-
-def _hash_first(mav: Any) -> Any:
-    """pymavlink's check_signature with the hash checked before the timestamp is taken.
-
-    pymavlink records a packet's timestamp for its stream (link id, sysid, compid) before it
-    compares the signature, so one forged packet with a far-future timestamp, made without
-    the key, makes every later genuine packet of that stream "old": the autopilot goes
-    silent for the companion. ArduPilot checks the signature first; so does this.
-    """
-    check = mav.check_signature
-
-    def check_signature(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-        digest = hashlib.sha256(mav.signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
-        if digest != bytes(msgbuf[-6:]):
-            return False
-        return check(msgbuf, src_system, src_component)
-
-    return check_signature
+        mavwire.check_hash_first(self.mav)
 
 
 def _refuse_unsigned(_mav: Any, _msg_id: int) -> bool:
@@ -528,26 +399,18 @@ class VirtualLink(Link):
         would make the number of simulated ticks per call depend on CPU speed. Instead each
         call advances at most one transport wait (<= `timeout_s` of simulated time).
         """
-        pending = self._pending
-        if pending:
-            return pending.popleft()
-        transport = self._transport  # called directly: this runs for every simulator tick
-        try:
-            data = transport.read()
-        except ConnectionError as exc:
-            raise _lost(exc) from exc
+        if not self._pending:
+            self._poll()
+        if not self._pending:
+            self._wait(timeout_s)
+            self._poll()
+        return self._pending.popleft() if self._pending else None
+
+    def _poll(self) -> None:
+        """Parse what the transport has ready."""
+        data = self._read()
         if data:
             self._feed(data)
-            if pending:
-                return pending.popleft()
-        try:
-            transport.wait(timeout_s)
-            data = transport.read()
-        except ConnectionError as exc:
-            raise _lost(exc) from exc
-        if data:
-            self._feed(data)
-        return pending.popleft() if pending else None
 
     def _write(self, data: bytes) -> None:
         try:
@@ -569,25 +432,6 @@ class VirtualLink(Link):
 
     def _close(self) -> None:
         self._transport.close()
-
-
-def _slow_end(buf: bytes, i: int) -> int | None:
-    """Where the bytes pymavlink's parser gets from buf[i] end: a whole frame (MAVLink1,
-    signed or flagged MAVLink2, or one the fast path gave back), or a run of junk up to the
-    next magic byte; None when the frame at `i` is not complete yet."""
-    n = len(buf)
-    magic = buf[i]
-    if magic in (_V2, _V1):
-        if n - i < _LENGTH_AT + 2:
-            return None  # not even the length and flags
-        if magic == _V2:
-            signed = buf[i + _FLAGS_AT] & _SIGNED
-            end = i + buf[i + _LENGTH_AT] + (_V2_SIGNED_OVERHEAD if signed else _V2_OVERHEAD)
-        else:
-            end = i + buf[i + _LENGTH_AT] + _V1_OVERHEAD
-        return end if end <= n else None
-    found = _MAGIC.search(buf, i + 1)
-    return found.start() if found else n
 
 
 def _lost(exc: ConnectionError) -> LinkLost:

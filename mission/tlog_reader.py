@@ -8,9 +8,9 @@ hold received messages only).
 Why not `mavutil.mavlink_connection(tlog).recv_msg()`: it feeds the parser a few bytes at a
 time and runs the connection's per-message bookkeeping, which is most of its cost. Here the file
 is mapped once, each frame is located from its length byte, its CRC checked with pymavlink's
-x25crc (fastcrc) and its payload turned into pymavlink's message object by a per-type cached
-plan (`companion.mavframe`, equal to `MAVLink.decode()`). Frames whose ids the consumer filters
-out are CRC-checked but never decoded.
+x25crc (fastcrc) and its payload turned into pymavlink's message object by `mavwire.decode`
+(equal to `MAVLink.decode()`, which decodes the rest). Frames whose ids the consumer filters out
+are CRC-checked but never decoded.
 
 Damage (a field log cut off by a power loss, a flipped byte on a flaky SD card) does not stop
 the read: the reader skips forward to the next offset where a plausible timestamp, a MAVLink
@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.mavframe import FastDecoder
+import mavwire
 from mission.replay_settings import ReaderSettings, load_settings
 
 TIMESTAMP_LEN = 8
@@ -117,7 +117,7 @@ class TlogReader:
         self.msg_ids = frozenset(msg_ids) if msg_ids is not None else None
         self.stats = ReadStats()
         self._window_us = int(self.settings.resync_window_s * 1e6)
-        self._decoder = FastDecoder()
+        self._decoder = mavlink.MAVLink(None)  # what mavwire.decode leaves to pymavlink
 
     def check_found_frames(self) -> None:
         """After reading: TlogError if the file held bytes but not one valid frame."""
@@ -195,7 +195,7 @@ class TlogReader:
         stats = self.stats
         wanted = self.msg_ids
         decode = self._decoder.decode
-        decode_v2 = self._decoder.decode_unsigned_v2
+        decode_v2 = mavwire.decode
         unpack_record = _RECORD_V2.unpack_from
         record_len = _RECORD_V2.size
         unknown_type = mavlink.MAVLink_unknown
@@ -240,8 +240,8 @@ class TlogReader:
             try:
                 # a whole unsigned MAVLink2 frame (source known): the decoder's direct path
                 msg = decode_v2(frame) if source is not None else None
-                if msg is None:
-                    msg = decode(frame)  # anything else, and ids the dialect does not know
+                if msg is None:  # anything else: ids the dialect does not know, bad CRCs
+                    msg = decode(bytearray(frame))
             except mavlink.MAVError:
                 p = self._skip(data, p, size, last_ts, "bad CRC or payload")
                 continue

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sitl.link import Outgoing, Packer
+from mavwire import Outgoing, Packer
 
 if TYPE_CHECKING:
     from sitl.simulator import Simulator

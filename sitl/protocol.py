@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mavwire import Packer
 from sitl import ftp
 from sitl.autopilot import UNSIGNED_ACCEPT_LIST
-from sitl.link import Packer
 
 if TYPE_CHECKING:
     from sitl.link import Link
@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink signing timestamps count from 2015-01-01
 
-# replies packed straight from their fields (sitl.link.Packer), as the telemetry is
+# replies packed straight from their fields (mavwire.Packer), as the telemetry is
 COMMAND_ACK = Packer(mav.MAVLink_command_ack_message)
 PARAM_VALUE = Packer(mav.MAVLink_param_value_message)
 TIMESYNC = Packer(mav.MAVLink_timesync_message)

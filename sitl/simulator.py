@@ -16,10 +16,11 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mavwire import Outgoing
 from sitl.autopilot import Autopilot
 from sitl.config import ConfigError, FaultsSection, SimConfig, load_config
 from sitl.faults import FaultInjector
-from sitl.link import Link, Outgoing, make_link_rng
+from sitl.link import Link, make_link_rng
 from sitl.missions import Mission
 from sitl.params import ParamStore
 from sitl.protocol import Protocol

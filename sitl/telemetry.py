@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mavwire import Outgoing, Packer
 from sitl.gcs_telemetry import GcsTelemetry
-from sitl.link import Outgoing, Packer
 
 if TYPE_CHECKING:
     from sitl.simulator import Simulator
@@ -100,7 +100,7 @@ CAPABILITIES = (
 )
 
 
-# the streamed messages, packed straight from their fields (sitl.link.Packer)
+# the streamed messages, packed straight from their fields (mavwire.Packer)
 HEARTBEAT = Packer(mav.MAVLink_heartbeat_message)
 SYS_STATUS = Packer(mav.MAVLink_sys_status_message)
 BATTERY_STATUS = Packer(mav.MAVLink_battery_status_message)

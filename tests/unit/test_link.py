@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import random
 import time
 
 import pytest
@@ -18,6 +19,7 @@ from companion.link import (
     open_link,
     signing_key_from_text,
 )
+from tests.unit.test_mavwire import random_reads, random_stream
 
 KEY = hashlib.sha256(b"test passphrase").digest()
 
@@ -252,3 +254,46 @@ def test_a_send_on_a_dead_transport_names_its_message():
     with pytest.raises(LinkLost) as lost:
         link.send(link.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
     assert lost.value.sending == "COMMAND_LONG"
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.packets: list[bytes] = []
+
+    def write_packet(self, data: bytes) -> None:
+        self.packets.append(bytes(data))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_damaged_stream_is_sorted_as_pymavlink_parses_it(seed):
+    """Random reads of the autopilot's, others', MAVLink1, signed, unknown-id, damaged frames
+    and junk: the link hands on, records and counts what pymavlink's parser makes of them."""
+    rng = random.Random(seed)
+    sink = _Sink()
+    link = VirtualLink(LoopTransport([]), recorder=sink)
+    reference = mavlink.MAVLink(None)
+    reference.robust_parsing = True
+    want = []
+    stream = random_stream(rng)
+    for data in random_reads(rng, stream):
+        link._feed(data)
+        want += reference.parse_buffer(data) or []
+    ours, counts = [], {"bad": 0, "unknown": 0, "foreign": 0}
+    for m in want:
+        if isinstance(m, mavlink.MAVLink_bad_data):
+            counts["bad"] += 1
+        elif isinstance(m, mavlink.MAVLink_unknown):
+            counts["unknown"] += 1
+        elif (m.get_srcSystem(), m.get_srcComponent()) != (1, 1):
+            counts["foreign"] += 1
+        else:
+            ours.append(m)
+    got = [link.recv(0.0) for _ in ours]
+    assert [bytes(m.get_msgbuf()) for m in got] == [bytes(m.get_msgbuf()) for m in ours]
+    assert [m.to_dict() for m in got] == [m.to_dict() for m in ours]
+    assert sink.packets == [bytes(m.get_msgbuf()) for m in ours]
+    c = link.counters
+    assert (c.bad_frames, c.unknown_ignored, c.foreign_ignored) == tuple(counts.values())
+    assert min(counts.values()) > 0
+    assert c.received == len(ours) and sum(c.by_type.values()) == len(ours)
+    assert c.bytes_received == len(stream)
