@@ -39,6 +39,17 @@ def recv_all(link, n: int, timeout_s: float = 5.0) -> list:
     return out
 
 
+def send_heartbeat(link, peer) -> list:
+    """Send one heartbeat on `link`; the heartbeats `peer` has accepted once it has one."""
+    link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
+    peer.wait_client()
+    for _ in range(100):
+        if peer.messages("HEARTBEAT"):
+            break
+        link.recv(0.02)
+    return peer.messages("HEARTBEAT")
+
+
 def test_accepts_only_the_autopilot_and_counts_the_rest(tcp_peer):
     peer = tcp_peer()
     other = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
@@ -74,13 +85,7 @@ def test_crc_error_is_a_bad_frame_not_a_message(tcp_peer):
 def test_sends_with_the_companion_identity(tcp_peer):
     peer = tcp_peer()
     with open_link(peer.url, Identity(sysid=3, compid=191, target_sysid=3)) as link:
-        link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
-        peer.wait_client()
-        for _ in range(100):
-            if peer.messages("HEARTBEAT"):
-                break
-            link.recv(0.02)
-        (hb,) = peer.messages("HEARTBEAT")
+        (hb,) = send_heartbeat(link, peer)
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (3, 191)
         assert (hb.type, hb.autopilot) == (18, 8)
         assert link.counters.sent == 1
@@ -140,13 +145,7 @@ def test_signing_outgoing_verifies_at_a_peer_with_the_key(tcp_peer):
     peer.parser.signing.secret_key = KEY
     peer.parser.signing.allow_unsigned_callback = lambda mav, msgid: False
     with open_link(peer.url, signing=Signing(KEY)) as link:
-        link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
-        peer.wait_client()
-        for _ in range(100):
-            if peer.messages("HEARTBEAT"):
-                break
-            link.recv(0.02)
-    assert peer.messages("HEARTBEAT"), "signed heartbeat was not accepted by the peer"
+        assert send_heartbeat(link, peer), "signed heartbeat was not accepted by the peer"
     assert peer.parser.signing.goodsig_count == 1
 
 
