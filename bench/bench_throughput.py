@@ -48,7 +48,6 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import companion.link as clink
-import mavwire
 import sitl.simulator as ssim
 from mission.campaign import load_settings
 from mission.methods import build_policy
@@ -117,6 +116,8 @@ def breakdown(mission: str, seed: int) -> None:
 
 
 def codec() -> None:
+    import mavwire  # here: --python may name an install of a tree without it
+
     enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     msgs = [
         enc.attitude_encode(1234, 0.0, 0.0, 0.3, 0.0, 0.0, 0.1),
