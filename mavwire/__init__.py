@@ -80,7 +80,6 @@ class MessageType:
             n: k if n not in texts else 0 for n, k in zip(wire, cls.array_lengths, strict=True)
         }
         self._struct: struct.Struct = cls.unpacker
-        self._zeros = bytes(self._struct.size)
         params = list(inspect.signature(cls.__init__).parameters.values())[1:]
         if [p.name for p in params] != names:
             raise TypeError(f"{cls.__name__}: constructor arguments are not its fields")
@@ -117,7 +116,9 @@ class MessageType:
             else:
                 fields[n] = f"t[{at[n]}]"
         zero = [b"" if n in texts else [0] * length[n] if length[n] else 0 for n in names]
-        self._build = _builder(cls, vars(cls(*zero)), fields)
+        self.build = _builder(cls, vars(cls(*zero)), fields)
+        self.unpack = self._struct.unpack_from
+        self.zeros = bytes(self._struct.size)  # pads a payload that MAVLink2 cut
 
     def payload(self, args: Sequence[Any]) -> bytes:
         """The MAVLink2 payload of a message with these constructor arguments."""
@@ -135,12 +136,6 @@ class MessageType:
                 values[i : i + 1] = values[i]
         data = pack(*values)
         return data.rstrip(b"\x00") or data[:1]  # at least one byte stays
-
-    def message(self, covered: bytes, header: Any, frame: bytes, crc: int) -> Message:
-        """The message of a frame of this type whose CRC has been checked (`covered`: the frame
-        between magic and CRC); a payload that MAVLink2 cut is padded with zeros again."""
-        t = self._struct.unpack_from(covered + self._zeros, _PAYLOAD_AT - 1)
-        return self._build(t, header, bytearray(frame), crc)
 
 
 # what pymavlink's decode() sets on a message after its constructor, from build()'s arguments
@@ -273,7 +268,8 @@ def decode(data: bytes) -> Message | None:
     if crc16(covered + kind.crc_extra, _CRC_INIT) != crc:
         return None
     header = mavlink.MAVLink_header(msgid, flags, compat, mlen, seq, sysid, compid)
-    return kind.message(covered, header, data, crc)
+    payload = kind.unpack(covered + kind.zeros, _PAYLOAD_AT - 1)
+    return kind.build(payload, header, bytearray(data), crc)
 
 
 def frame_end(buf: bytes, i: int) -> int | None:
