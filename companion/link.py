@@ -1,10 +1,11 @@
 """The MAVLink link: one small interface over every transport the companion runs on.
 
 Modelled on python-can's Bus: `send(msg)`, `recv(timeout_s) -> msg | None`, `close()`.
-Every backend shares one pymavlink `MAVLink` object that encodes with the companion's
-identity (vehicle sysid, compid 191) and parses incoming bytes, so filtering (only the
-configured autopilot), signing, counters and the tlog hook behave the same whether the
-bytes come from a TCP socket, a serial port, the in-process simulator or a recorded log.
+Every backend shares one pymavlink `MAVLink` object (the companion's identity: vehicle
+sysid, compid 191; sequence numbers; signing) and encodes and parses through mavwire, so
+filtering (only the configured autopilot), signing, counters and the tlog hook behave the
+same whether the bytes come from a TCP socket, a serial port, the in-process simulator or a
+recorded log.
 
 Backends implement three byte-level methods: `_write(data)`, `_read() -> bytes` (what is
 ready now, b"" if nothing) and `_wait(timeout_s)` (block until bytes may be ready).

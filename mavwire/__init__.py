@@ -76,49 +76,30 @@ class MessageType:
         self.crc_extra = bytes((cls.crc_extra,))
         names, wire = list(cls.fieldnames), list(cls.ordered_fieldnames)
         texts = {n for n, kind in zip(names, cls.fieldtypes, strict=True) if kind == "char"}
-        length = {
-            n: k if n not in texts else 0 for n, k in zip(wire, cls.array_lengths, strict=True)
-        }
-        self._struct: struct.Struct = cls.unpacker
+        # elements of each array field; 0 for a number or a string (one item of the payload)
+        arrays = zip(wire, cls.array_lengths, strict=True)
+        length = {n: 0 if n in texts else k for n, k in arrays}
         params = list(inspect.signature(cls.__init__).parameters.values())[1:]
         if [p.name for p in params] != names:
             raise TypeError(f"{cls.__name__}: constructor arguments are not its fields")
-        # encoding, for each number of constructor arguments it accepts: the arguments in
-        # wire order, then arrays spread element-wise. The extensions come last in both orders
-        # and default to zeros, which a MAVLink2 payload drops from its end: leaving some out
-        # packs the fields before them alone.
-        codes = _FORMAT_CODE.findall(self._struct.format[1:])  # one per wire field: I, 4f, 10s
-        self._layouts = {}
+        # encoding: a layout for each number of arguments the constructor accepts. The
+        # extensions come last in both orders and default to zeros, which a MAVLink2 payload
+        # drops from its end: leaving some out packs the fields before them alone.
+        codes = _FORMAT_CODE.findall(cls.unpacker.format[1:])  # one per wire field: I, 4f, 10s
         self.required = sum(p.default is p.empty for p in params)  # the fields before extensions
-        for count in range(self.required, len(names) + 1):
-            order = [names.index(n) for n in wire[:count]]
-            spread = [i for i in reversed(range(count)) if length[wire[i]]]
-            pack = struct.Struct("<" + "".join(codes[:count])).pack
-            self._layouts[count] = (_getter(operator.itemgetter, order), spread, pack)
+        self._layouts = {
+            count: _layout(names, wire[:count], length, codes[:count])
+            for count in range(self.required, len(names) + 1)
+        }
         # a message object's fields, as its pack() reads them (char arrays as raw bytes)
         self.fields = _getter(
             operator.attrgetter, [f"_{n}_raw" if n in texts else n for n in names]
         )
-        # decoding: each field from the unpacked payload, as decode() passes it to the
-        # constructor (arrays as lists, strings cut at NUL) and the constructor stores it
-        at, k = {}, 0
-        for n in wire:
-            at[n] = k
-            k += length[n] or 1
-        fields = {}
-        for n in names:
-            if n in texts:
-                fields[f"_{n}_raw"] = f"t[{at[n]}].rstrip(b'\\x00')"
-                # (the decoded copy: pymavlink's constructor's expression)
-                fields[n] = f"msg._{n}_raw.split(b'\\x00', 1)[0].decode('ascii', errors='replace')"
-            elif length[n]:
-                fields[n] = f"list(t[{at[n]}:{at[n] + length[n]}])"
-            else:
-                fields[n] = f"t[{at[n]}]"
+        # decoding
         zero = [b"" if n in texts else [0] * length[n] if length[n] else 0 for n in names]
-        self.build = _builder(cls, vars(cls(*zero)), fields)
-        self.unpack = self._struct.unpack_from
-        self.zeros = bytes(self._struct.size)  # pads a payload that MAVLink2 cut
+        self.build = _builder(cls, vars(cls(*zero)), _stored(names, wire, texts, length))
+        self.unpack = cls.unpacker.unpack_from
+        self.zeros = bytes(cls.unpacker.size)  # pads a payload that MAVLink2 cut
 
     def payload(self, args: Sequence[Any]) -> bytes:
         """The MAVLink2 payload of a message with these constructor arguments."""
@@ -136,6 +117,40 @@ class MessageType:
                 values[i : i + 1] = values[i]
         data = pack(*values)
         return data.rstrip(b"\x00") or data[:1]  # at least one byte stays
+
+
+def _layout(
+    names: list[str], wire: list[str], length: dict[str, int], codes: list[str]
+) -> tuple[Callable[[Sequence[Any]], tuple], list[int], Callable[..., bytes]]:
+    """How constructor arguments (`names` order) become the payload of the `wire` fields:
+    picked in wire order, the arrays (at these positions, from the last) spread element by
+    element, packed."""
+    order = _getter(operator.itemgetter, [names.index(n) for n in wire])
+    spread = [i for i in reversed(range(len(wire))) if length[wire[i]]]
+    return order, spread, struct.Struct("<" + "".join(codes)).pack
+
+
+def _stored(
+    names: list[str], wire: list[str], texts: set[str], length: dict[str, int]
+) -> dict[str, str]:
+    """What pymavlink stores for each field of a decoded message, as an expression over the
+    unpacked payload `t` (a char array is one item, another array one item per element): the
+    value decode() passes to the constructor (arrays as lists, strings cut at NUL), and for a
+    string the decoded copy its constructor keeps beside the raw bytes."""
+    at, k = {}, 0
+    for n in wire:
+        at[n] = k
+        k += length[n] or 1
+    stored = {}
+    for n in names:
+        if n in texts:
+            stored[f"_{n}_raw"] = f"t[{at[n]}].rstrip(b'\\x00')"
+            stored[n] = f"msg._{n}_raw.split(b'\\x00', 1)[0].decode('ascii', errors='replace')"
+        elif length[n]:
+            stored[n] = f"list(t[{at[n]}:{at[n] + length[n]}])"
+        else:
+            stored[n] = f"t[{at[n]}]"
+    return stored
 
 
 # what pymavlink's decode() sets on a message after its constructor, from build()'s arguments
