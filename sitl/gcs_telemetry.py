@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sitl.link import Outgoing, Packer
+from mavwire import Outgoing, Packer
 from sitl.state import VehicleState
 
 # a healthy board at rest (the figures 4.7 SITL reports, rounded)

@@ -13,9 +13,9 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mavwire import Outgoing, Packer
 from sitl.autopilot import Autopilot
 from sitl.gcs_telemetry import GcsTelemetry
-from sitl.link import Outgoing, Packer
 from sitl.state import VehicleState
 
 UINT16_MAX = 0xFFFF
@@ -96,7 +96,7 @@ CAPABILITIES = (
 )
 
 
-# the streamed messages, packed straight from their fields (sitl.link.Packer)
+# the streamed messages, packed straight from their fields (mavwire.Packer)
 HEARTBEAT = Packer(mav.MAVLink_heartbeat_message)
 SYS_STATUS = Packer(mav.MAVLink_sys_status_message)
 BATTERY_STATUS = Packer(mav.MAVLink_battery_status_message)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import random
 import time
 
 import pytest
@@ -18,6 +19,7 @@ from companion.link import (
     open_link,
     signing_key_from_text,
 )
+from tests.unit.test_mavwire import random_reads, random_stream
 
 KEY = hashlib.sha256(b"test passphrase").digest()
 
@@ -35,6 +37,17 @@ def recv_all(link, n: int, timeout_s: float = 5.0) -> list:
         if len(out) >= n:
             break
     return out
+
+
+def send_heartbeat(link, peer) -> list:
+    """Send one heartbeat on `link`; the heartbeats `peer` has accepted once it has one."""
+    link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
+    peer.wait_client()
+    for _ in range(100):
+        if peer.messages("HEARTBEAT"):
+            break
+        link.recv(0.02)
+    return peer.messages("HEARTBEAT")
 
 
 def test_accepts_only_the_autopilot_and_counts_the_rest(tcp_peer):
@@ -72,13 +85,7 @@ def test_crc_error_is_a_bad_frame_not_a_message(tcp_peer):
 def test_sends_with_the_companion_identity(tcp_peer):
     peer = tcp_peer()
     with open_link(peer.url, Identity(sysid=3, compid=191, target_sysid=3)) as link:
-        link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
-        peer.wait_client()
-        for _ in range(100):
-            if peer.messages("HEARTBEAT"):
-                break
-            link.recv(0.02)
-        (hb,) = peer.messages("HEARTBEAT")
+        (hb,) = send_heartbeat(link, peer)
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (3, 191)
         assert (hb.type, hb.autopilot) == (18, 8)
         assert link.counters.sent == 1
@@ -138,13 +145,7 @@ def test_signing_outgoing_verifies_at_a_peer_with_the_key(tcp_peer):
     peer.parser.signing.secret_key = KEY
     peer.parser.signing.allow_unsigned_callback = lambda mav, msgid: False
     with open_link(peer.url, signing=Signing(KEY)) as link:
-        link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
-        peer.wait_client()
-        for _ in range(100):
-            if peer.messages("HEARTBEAT"):
-                break
-            link.recv(0.02)
-    assert peer.messages("HEARTBEAT"), "signed heartbeat was not accepted by the peer"
+        assert send_heartbeat(link, peer), "signed heartbeat was not accepted by the peer"
     assert peer.parser.signing.goodsig_count == 1
 
 
@@ -252,3 +253,46 @@ def test_a_send_on_a_dead_transport_names_its_message():
     with pytest.raises(LinkLost) as lost:
         link.send(link.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
     assert lost.value.sending == "COMMAND_LONG"
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.packets: list[bytes] = []
+
+    def write_packet(self, data: bytes) -> None:
+        self.packets.append(bytes(data))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_damaged_stream_is_sorted_as_pymavlink_parses_it(seed):
+    """Random reads of the autopilot's, others', MAVLink1, signed, unknown-id, damaged frames
+    and junk: the link hands on, records and counts what pymavlink's parser makes of them."""
+    rng = random.Random(seed)
+    sink = _Sink()
+    link = VirtualLink(LoopTransport([]), recorder=sink)
+    reference = mavlink.MAVLink(None)
+    reference.robust_parsing = True
+    want = []
+    stream = random_stream(rng)
+    for data in random_reads(rng, stream):
+        link._feed(data)
+        want += reference.parse_buffer(data) or []
+    ours, counts = [], {"bad": 0, "unknown": 0, "foreign": 0}
+    for m in want:
+        if isinstance(m, mavlink.MAVLink_bad_data):
+            counts["bad"] += 1
+        elif isinstance(m, mavlink.MAVLink_unknown):
+            counts["unknown"] += 1
+        elif (m.get_srcSystem(), m.get_srcComponent()) != (1, 1):
+            counts["foreign"] += 1
+        else:
+            ours.append(m)
+    got = [link.recv(0.0) for _ in ours]
+    assert [bytes(m.get_msgbuf()) for m in got] == [bytes(m.get_msgbuf()) for m in ours]
+    assert [m.to_dict() for m in got] == [m.to_dict() for m in ours]
+    assert sink.packets == [bytes(m.get_msgbuf()) for m in ours]
+    c = link.counters
+    assert (c.bad_frames, c.unknown_ignored, c.foreign_ignored) == tuple(counts.values())
+    assert min(counts.values()) > 0
+    assert c.received == len(ours) and sum(c.by_type.values()) == len(ours)
+    assert c.bytes_received == len(stream)
