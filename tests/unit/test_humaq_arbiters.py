@@ -197,12 +197,16 @@ def test_joint_actions_encode_shutdown_and_every_sector_speed_pair():
     )
 
 
-def test_sum_q_acts_on_the_summed_values_and_learns_sarsa():
-    p = policy(arbiter="sum_q")
-    o = obs()
-    pc = perceive(o, 0, CFG)
+def _zeroed(arbiter):
+    """A joint-action policy with every table at 0, the observation and its percepts."""
+    p, o = policy(arbiter=arbiter), obs()
     for name in ("hunger", "obstacle", "goal"):
         p.agents[name].table.values[:] = 0.0
+    return p, o, perceive(o, 0, CFG)
+
+
+def test_sum_q_acts_on_the_summed_values_and_learns_sarsa():
+    p, o, pc = _zeroed("sum_q")
     a, b = joint_action(2, 1), joint_action(5, 3)
     p.agents["goal"].table.values[pc.goal, a] = 5.0
     p.agents["obstacle"].table.values[pc.obstacle, b] = 4.0
@@ -219,11 +223,7 @@ def test_sum_q_acts_on_the_summed_values_and_learns_sarsa():
 
 
 def test_w_learning_obeys_the_highest_w_and_moves_a_losers_w_toward_its_loss():
-    p = policy(arbiter="w_learning")
-    o = obs()
-    pc = perceive(o, 0, CFG)
-    for name in ("hunger", "obstacle", "goal"):
-        p.agents[name].table.values[:] = 0.0
+    p, o, pc = _zeroed("w_learning")
     a, b = joint_action(3, 2), joint_action(6, 4)
     p.agents["goal"].table.values[pc.goal, a] = 10.0
     p.agents["obstacle"].table.values[pc.obstacle, b] = 10.0
