@@ -40,10 +40,6 @@ class Head:
         # that every reading was taken after the head had settled
         self.last_samples: list[tuple[int, float, Sample, Sample]] = []
 
-    def pwm_for(self, sector: int) -> int:
-        """The calibrated PWM of a sector."""
-        return self.config.pwm_us[sector]
-
     def slew_time_s(self, from_sector: int | None, to_sector: int) -> float:
         """Modelled time to turn the head; an unknown start assumes the farthest sector."""
         moved = (
@@ -65,7 +61,7 @@ class Head:
         v = self.vehicle
         # The first command is acknowledged synchronously so a servo conflict fails loudly;
         # later ones are checked in the background to keep the sweep short.
-        v.set_servo(self.config.servo, self.pwm_for(sector), wait=not self._servo_verified)
+        v.set_servo(self.config.servo, self.config.pwm_us[sector], wait=not self._servo_verified)
         self._servo_verified = True
         start = v.time_s or 0.0
         settled = start + self.slew_time_s(self.position, sector) + self.config.settle_s
@@ -91,22 +87,16 @@ class Head:
         return Sweep(tuple(light), tuple(range_cm), v.heading_deg(), v.time_s or 0.0)
 
     def _fresh_samples(self, not_before_s: float) -> tuple[Sample, Sample]:
-        v = self.vehicle
-        sensors = v.sensors
+        v, sensors = self.vehicle, self.vehicle.sensors
+
+        def latest() -> tuple[Sample | None, Sample | None]:
+            return sensors.light.latest(v.time_s or 0.0), sensors.range.latest
 
         def fresh() -> bool:
-            lux = sensors.light.latest(v.time_s or 0.0)
-            rng = sensors.range.latest
-            return (
-                lux is not None
-                and lux.time_s >= not_before_s
-                and rng is not None
-                and rng.time_s >= not_before_s
-            )
+            return all(x is not None and x.time_s >= not_before_s for x in latest())
 
         if not v.wait_until(fresh, self.config.sample_timeout_s):
-            lux = sensors.light.latest(v.time_s or 0.0)
-            rng = sensors.range.latest
+            lux, rng = latest()
             raise SensorTimeout(
                 f"no fresh sample {self.config.sample_timeout_s} s after the head settled at "
                 f"t={not_before_s:.2f} s: last light "
@@ -114,7 +104,6 @@ class Head:
                 f"{'never' if rng is None else f't={rng.time_s:.2f}'} (check the light script "
                 "rate and the DISTANCE_SENSOR stream)"
             )
-        lux = sensors.light.latest(v.time_s or 0.0)
-        rng = sensors.range.latest
+        lux, rng = latest()
         assert lux is not None and rng is not None
         return lux, rng

@@ -31,11 +31,7 @@ POLICY_KIND_HUMAQ = "humaq"  # run.json policy.kind of the core's policy (replay
 
 
 def _json_default(value: Any) -> Any:
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    if isinstance(value, np.ndarray):
+    if isinstance(value, np.generic | np.ndarray):
         return value.tolist()
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return dataclasses.asdict(value)
@@ -54,38 +50,34 @@ class RunPathError(Exception):
     touched, so no run takes control and then loses what it learned."""
 
 
+def _probe(directory: Path, problem: str, *, make: bool = False) -> None:
+    """Raise RunPathError(problem) unless a new file can be made in `directory`."""
+    try:
+        if make:
+            directory.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=directory, prefix=".probe.")
+    except OSError as exc:
+        raise RunPathError(f"{problem} ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
 def check_table_path(path: Path) -> None:
     """The Q-table file can be saved where it is: its directory exists and takes a new file
     (the save is a temporary file renamed over it), and the path is not a directory."""
-    parent = path.parent
     if path.is_dir():
         raise RunPathError(f"Q-table file {path}: expected a file, found a directory")
-    if not parent.is_dir():
+    if not path.parent.is_dir():
         raise RunPathError(
-            f"Q-table file {path}: directory {parent} does not exist "
+            f"Q-table file {path}: directory {path.parent} does not exist "
             "(create it, or give --qtables a path in an existing directory)"
         )
-    try:
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".probe")
-    except OSError as exc:
-        raise RunPathError(
-            f"Q-table file {path}: cannot write in {parent} ({exc.strerror or exc})"
-        ) from None
-    os.close(fd)
-    os.unlink(probe)
+    _probe(path.parent, f"Q-table file {path}: cannot write in {path.parent}")
 
 
 def check_run_dir(run_dir: Path) -> None:
     """The run directory can be made (or exists) and takes files."""
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=run_dir, prefix=".probe.")
-    except OSError as exc:
-        raise RunPathError(
-            f"run directory {run_dir}: cannot create or write it ({exc.strerror or exc})"
-        ) from None
-    os.close(fd)
-    os.unlink(probe)
+    _probe(run_dir, f"run directory {run_dir}: cannot create or write it", make=True)
 
 
 def load_policy(policy: Policy, path: Path | None) -> str:
@@ -115,11 +107,8 @@ def describe_policy(policy: Policy) -> dict[str, Any]:
     be re-derived from config.toml and the seed; both are recorded. Other policies (the
     campaign's baselines) are named only."""
     if isinstance(policy, HuMAQ):
-        return {
-            "kind": POLICY_KIND_HUMAQ,
-            "humaq": policy.config.to_dict(),
-            "rng_state": policy.rng.bit_generator.state,
-        }
+        state = policy.rng.bit_generator.state
+        return {"kind": POLICY_KIND_HUMAQ, "humaq": policy.config.to_dict(), "rng_state": state}
     return {"kind": type(policy).__name__}
 
 
@@ -177,12 +166,7 @@ class RunRecord:
             "battery_v": obs.battery_v,
             "battery_low": obs.battery_low,
             "next_sweep": dataclasses.asdict(next_obs.sweep),
-            "decision": {
-                "shutdown": record.decision.shutdown,
-                "sector": record.decision.sector,
-                "speed_level": record.decision.speed_level,
-                "info": record.decision.info,
-            },
+            "decision": dataclasses.asdict(record.decision),
             "act": act,
             "rewards": record.rewards,
             "q_changes": record.q_changes,
@@ -213,22 +197,10 @@ class RunRecord:
 
 def _finite(obj: Any) -> Any:
     """Replace NaN/inf (never valid in JSON) by None, recursively."""
-    kind = type(obj)
-    if kind in _LEAVES:  # the common cases first, by exact type (an update line has ~200)
-        return obj
-    if kind is float:
+    if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
-    if kind is dict:
-        return {k if type(k) is str else str(k): _finite(v) for k, v in obj.items()}
-    if kind is list or kind is tuple:
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
     if isinstance(obj, dict):
         return {str(k): _finite(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [_finite(v) for v in obj]
     return obj
-
-
-_LEAVES = frozenset({str, int, bool, type(None)})

@@ -10,8 +10,16 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
+from typing import Any
 
-from companion.humaq.qtables import QTableDamagedError, backup_path
+from companion.humaq.qtables import QTableDamagedError, QTableError, backup_path, load_state
+
+# how the core loader's messages end: its advice for the companion's own table
+_CORE_ADVICE = (". No backup exists", ". The previous version is kept")
+READ_ONLY_ADVICE = (
+    "Give a file the companion wrote: its --qtables file, or a run directory's "
+    "qtables_initial.npz / qtables_final.npz"
+)
 
 
 def check_table_archive(path: Path, *, carried: bool) -> None:
@@ -21,37 +29,27 @@ def check_table_archive(path: Path, *, carried: bool) -> None:
     files only read (`qtable show`, replay's tables)."""
     if not path.is_file() or zipfile.is_zipfile(path):
         return  # missing files and intact archives are the loader's to judge
-    size = path.stat().st_size
-    what = (
+    raise QTableDamagedError(
         f"{path}: damaged or not a Q-table file: expected a NumPy .npz archive (a zip file) "
-        f"as the companion writes, found {size} bytes that are not one (truncated, or another "
-        "file)"
+        f"as the companion writes, found {path.stat().st_size} bytes that are not one "
+        f"(truncated, or another file). {_carried_advice(path) if carried else READ_ONLY_ADVICE}"
     )
-    raise QTableDamagedError(f"{what}. {advice(path, carried=carried)}")
 
 
-# how the core loader's messages end: its advice for the companion's own table
-_CORE_ADVICE = (". No backup exists", ". The previous version is kept")
+def load_read_only(path: Path) -> dict[str, Any]:
+    """The policy state in a table file that is only read. A QTableError's message ends with
+    the advice for this purpose, not the core's for the carried table (restore or delete)."""
+    check_table_archive(path, carried=False)
+    try:
+        return load_state(path)[0]
+    except QTableError as exc:
+        message = str(exc)
+        for start in _CORE_ADVICE:
+            message = message.split(start, 1)[0]
+        raise type(exc)(f"{message}. {READ_ONLY_ADVICE}") from None
 
 
-def read_only_message(message: str, path: Path) -> str:
-    """A loader error for a file that is only read: the core's advice for the carried table
-    (restore or delete it) replaced by the advice for this purpose."""
-    for start in _CORE_ADVICE:
-        at = message.find(start)
-        if at >= 0:
-            message = message[:at]
-            break
-    return f"{message}. {advice(path, carried=False)}"
-
-
-def advice(path: Path, *, carried: bool) -> str:
-    """What to do about an unusable table file."""
-    if not carried:
-        return (
-            "Give a file the companion wrote: its --qtables file, or a run directory's "
-            "qtables_initial.npz / qtables_final.npz"
-        )
+def _carried_advice(path: Path) -> str:
     backup = backup_path(path)
     if backup.is_file():
         return (

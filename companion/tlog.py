@@ -7,18 +7,13 @@ lives in mission/ (replay); pymavlink's mavlogdump.py and MAVExplorer open the f
 
 from __future__ import annotations
 
-import math
 import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
 
 _STAMP = struct.Struct(">Q")
 _US_PER_S = 1_000_000
-# int() of the stamp: math.trunc truncates a number exactly as int() does, without a call of
-# the int type's constructor (~500 instructions of a packet's ~4,200)
-_trunc = math.trunc
 
 
 class TlogWriter:
@@ -29,25 +24,23 @@ class TlogWriter:
     ) -> None:
         self.path = Path(path)
         self._clock = clock
-        self._file: BinaryIO | None = open(self.path, "ab" if append else "wb")  # noqa: SIM115
+        self._file = open(self.path, "ab" if append else "wb")  # noqa: SIM115
         self.packets = 0
 
     def write_packet(self, data: bytes) -> None:
         """Write one packet stamped with the wall clock now."""
-        if self._file is None:
+        if self._file.closed:
             raise ValueError(f"tlog {self.path} is closed")
-        self._file.write(_STAMP.pack(_trunc(self._clock() * _US_PER_S)) + data)
+        self._file.write(_STAMP.pack(int(self._clock() * _US_PER_S)) + data)
         self.packets += 1
 
     def flush(self) -> None:
         """Push buffered packets to the OS (called at each update so a crash loses little)."""
-        if self._file is not None:
+        if not self._file.closed:
             self._file.flush()
 
     def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+        self._file.close()
 
     def __enter__(self) -> TlogWriter:
         return self

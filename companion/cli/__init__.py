@@ -30,14 +30,29 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     without one, and flags, say nothing: '(default: None)' tells the reader nothing)."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        text = action.help or ""
-        default = action.default
-        if (
-            "%(default)" in text
-            or not action.option_strings
-            or default is None
-            or default is False
-            or default is argparse.SUPPRESS
-        ):
+        says_nothing = any(action.default is x for x in (None, False, argparse.SUPPRESS))
+        if says_nothing or not action.option_strings or "%(default)" in (action.help or ""):
             return action.help
-        return f"{text} (default: %(default)s)"
+        return f"{action.help or ''} (default: %(default)s)"
+
+
+def command_parser(prog: str, description: str, notes: str = "") -> argparse.ArgumentParser:
+    """A command's parser: `notes` (the module docstring's body) and the exit codes below
+    the options."""
+    return argparse.ArgumentParser(
+        prog=prog,
+        description=description,
+        epilog=f"{notes}\n{EXIT_CODES_HELP}" if notes else EXIT_CODES_HELP,
+        formatter_class=HelpFormatter,
+    )
+
+
+def add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
+    """`--connect URL` and `--config FILE`: which vehicle, and the companion's settings."""
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        help="tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial DEVICE,BAUD "
+        "(e.g. /dev/ttyAMA0,921600) (default: [link] url of the config, tcp:127.0.0.1:5760)",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML overlaying companion/defaults.toml")

@@ -15,10 +15,10 @@ import sys
 from companion.check import CheckReport, run_check
 from companion.cli import (
     EXIT_BAD_INPUT,
-    EXIT_CODES_HELP,
     EXIT_NO_VEHICLE,
     EXIT_OK,
-    HelpFormatter,
+    add_vehicle_arguments,
+    command_parser,
 )
 from companion.cli.run import link_opener
 from companion.config import ConfigError, load_config
@@ -28,20 +28,13 @@ _MARK = {"ok": " ok ", "warn": "warn", "fail": "FAIL", "skipped": "----"}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="humaq check",
-        description="Preflight of a vehicle before a mission; changes nothing but its own "
-        "stream rates and the head servo position.",
-        epilog=__doc__.split("\n\n", 1)[1] + "\n" + EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
+    p = command_parser(
+        "humaq check",
+        "Preflight of a vehicle before a mission; changes nothing but its own stream rates "
+        "and the head servo position.",
+        __doc__.split("\n\n", 1)[1],
     )
-    p.add_argument(
-        "--connect",
-        metavar="URL",
-        help="tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial DEVICE,BAUD "
-        "(default: [link] url of the config, tcp:127.0.0.1:5760)",
-    )
-    p.add_argument("--config", metavar="FILE", help="TOML overlaying companion/defaults.toml")
+    add_vehicle_arguments(p)
     p.add_argument("--json", action="store_true", help="last stdout line: the report as JSON")
     return p
 

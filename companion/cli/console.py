@@ -25,13 +25,8 @@ DEFAULT_LEVEL = "info"
 TERMINAL_FORMAT = "%(asctime)s %(levelname)s %(message)s"
 TERMINAL_TIME = "%H:%M:%S"
 # logging level -> syslog priority, which journald reads from a "<N>" line prefix
-SYSLOG_PRIORITY = {
-    logging.DEBUG: 7,
-    logging.INFO: 6,
-    logging.WARNING: 4,
-    logging.ERROR: 3,
-    logging.CRITICAL: 2,
-}
+SYSLOG_PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERROR: 3,
+                   logging.CRITICAL: 2}  # fmt: skip
 # reward names as the short line shows them, in the order it shows them
 REWARD_LABELS = {"goal": "goal", "obstacle": "obst", "hunger": "hunger"}
 
@@ -67,10 +62,10 @@ def setup_logging(level: str = DEFAULT_LEVEL, stream: TextIO | None = None) -> N
     """Show the companion's events at `level` and above on `stream` (stderr)."""
     stream = sys.stderr if stream is None else stream
     handler = logging.StreamHandler(stream)
-    if under_journald(stream):
-        handler.setFormatter(JournalFormatter("%(message)s"))
-    else:
-        handler.setFormatter(logging.Formatter(TERMINAL_FORMAT, TERMINAL_TIME))
+    journal = under_journald(stream)
+    handler.setFormatter(
+        JournalFormatter() if journal else logging.Formatter(TERMINAL_FORMAT, TERMINAL_TIME)
+    )
     logger = logging.getLogger(LOGGER)
     logger.handlers[:] = [handler]
     logger.setLevel(level.upper())
@@ -110,7 +105,5 @@ def format_update(rec: UpdateRecord, obs: Observation) -> str:
 def format_detail(rec: UpdateRecord, obs: Observation) -> str:
     """The `--verbose` second line: light and range per sector, then the core's states,
     proposals, the Modifier's rules and the rewards."""
-    s = obs.sweep
-    light = " ".join(f"{x:.0f}" for x in s.light)
-    rng = " ".join(f"{x:.0f}" for x in s.range_cm)
+    light, rng = (" ".join(f"{x:.0f}" for x in xs) for xs in (obs.sweep.light, obs.sweep.range_cm))
     return f"    light [{light}] range cm [{rng}] | {describe_update(rec)}"

@@ -20,7 +20,7 @@ import numpy as np
 from companion.cli import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK, HelpFormatter
 from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action
 from companion.humaq.learner import POLICY_SCHEMA
-from companion.humaq.qtables import QTableError, load_state, read_header
+from companion.humaq.qtables import QTableError, read_header
 from companion.humaq.states import (
     N_GOAL_STATES,
     decode_goal_state,
@@ -28,7 +28,7 @@ from companion.humaq.states import (
     split_goal_state,
 )
 from companion.humaq.tablediff import table_changes
-from companion.tablefile import check_table_archive, read_only_message
+from companion.tablefile import load_read_only
 
 AGENTS = ("goal", "obstacle", "hunger")
 AGENT_TITLES = {
@@ -43,6 +43,7 @@ ACTION_LABELS = {
 }
 JOINT_BEST_SHOWN = 3  # joint-action tables (41 columns) list the best few actions per state
 PERCEPTS_WIDTH = 16  # the percepts column, wider only when a row needs it
+CELL_WIDTH = 9
 
 
 class CliError(Exception):
@@ -51,14 +52,10 @@ class CliError(Exception):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `humaq qtable`; returns the process exit code (2: bad input)."""
-    parser = _parser()
-    args = parser.parse_args(argv)
+    args = _parser().parse_args(argv)
     try:
-        if args.json:
-            data = show_json(args.file, agents=args.agent, top=args.top, against=args.against)
-            print(json.dumps(data), flush=True)
-        else:
-            print(show(args.file, agents=args.agent, top=args.top, against=args.against))
+        data = show_json(args.file, agents=args.agent, top=args.top, against=args.against)
+        print(json.dumps(data) if args.json else _text(data), flush=True)
     except (CliError, QTableError) as exc:
         print(f"humaq qtable: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -70,28 +67,17 @@ def _parser() -> argparse.ArgumentParser:
         prog="humaq qtable", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    show_p = sub.add_parser(
-        "show",
-        help="print a Q-table file like the paper's Fig. 12",
-        epilog=EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
-    )
+    show_p = sub.add_parser("show", help="print a Q-table file like the paper's Fig. 12",
+                            epilog=EXIT_CODES_HELP, formatter_class=HelpFormatter)  # fmt: skip
     show_p.add_argument("file", help="a Q-table file (.npz) written by the companion")
-    show_p.add_argument(
-        "--agent", choices=AGENTS, action="append", help="only this agent (repeatable)"
-    )
-    show_p.add_argument(
-        "--top",
-        type=_positive_int,
-        default=20,
-        help="states listed per agent, most visited first",
-    )
-    show_p.add_argument(
-        "--against", metavar="INITIAL", help="count entries increased/decreased vs this file"
-    )
-    show_p.add_argument(
-        "--json", action="store_true", help="print one JSON object instead of the table"
-    )
+    show_p.add_argument("--agent", choices=AGENTS, action="append", help="only this agent "
+                        "(repeatable)")  # fmt: skip
+    show_p.add_argument("--top", type=_positive_int, default=20, help="states listed per "
+                        "agent, most visited first")  # fmt: skip
+    show_p.add_argument("--against", metavar="INITIAL", help="count entries "
+                        "increased/decreased vs this file")  # fmt: skip
+    show_p.add_argument("--json", action="store_true", help="print one JSON object instead "
+                        "of the table")  # fmt: skip
     return parser
 
 
@@ -99,52 +85,46 @@ def _positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+        value = 0
     if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
 
 
 def _load(path: str) -> dict[str, Any]:
-    """A table file only read: damage is reported for that purpose (never 'delete it')."""
+    """A table file only read, holding a HuMAQ policy state."""
     try:
-        check_table_archive(Path(path), carried=False)
-        state, _ = load_state(path)
+        state = load_read_only(Path(path))
     except QTableError as exc:
-        raise CliError(read_only_message(str(exc), Path(path))) from None
-    _check_policy(state, path)
+        raise CliError(str(exc)) from None
+    agents = state.get("agents")
+    if state.get("schema") != POLICY_SCHEMA or not isinstance(agents, dict):
+        raise CliError(f"{path}: expected a HuMAQ policy state, got schema {state.get('schema')!r}")
+    missing = [name for name in AGENTS if name not in agents]
+    if missing:
+        raise CliError(f"{path}: expected tables for {list(AGENTS)}, missing {missing}")
     return state
-
-
-def _loaded(
-    path: str, against: str | None
-) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any] | None]:
-    """(state, header, changes vs `against` or None) of the file to show."""
-    state = _load(path)
-    header = read_header(path)
-    if against is None:
-        return state, header, None
-    reference = _load(against)
-    if reference.get("arbiter") != state.get("arbiter"):
-        raise CliError(
-            f"{against}: expected tables of arbiter {state.get('arbiter')!r} like {path}, "
-            f"got {reference.get('arbiter')!r}"
-        )
-    return state, header, table_changes(reference, state)
 
 
 def show_json(
     path: str, agents: list[str] | None = None, top: int = 20, against: str | None = None
 ) -> dict[str, Any]:
     """What `humaq qtable show --json` prints: the summary and, per agent, the listed rows."""
-    state, header, changes = _loaded(path, against)
+    state, header = _load(path), read_header(path)
+    changes = None
+    if against is not None:
+        reference = _load(against)
+        if reference.get("arbiter") != state.get("arbiter"):
+            raise CliError(
+                f"{against}: expected tables of arbiter {state.get('arbiter')!r} like {path}, "
+                f"got {reference.get('arbiter')!r}"
+            )
+        changes = table_changes(reference, state)
     out: dict[str, Any] = {
         "file": path,
         "format": header["format"],
         "version": header["version"],
-        "arbiter": state.get("arbiter"),
-        "runs_completed": state.get("runs_completed"),
-        "updates_total": state.get("updates_total"),
+        **{key: state.get(key) for key in ("arbiter", "runs_completed", "updates_total")},
         "meta": header.get("meta") or {},
         "agents": {},
     }
@@ -170,24 +150,17 @@ def show_json(
         }
         if changes is not None:
             c = changes[name]
-            agent["against"] = {
-                "file": against,
-                "increased": c.increased,
-                "decreased": c.decreased,
-                "total_changed": c.total_changed,
-            }
+            counts = {"increased": c.increased, "decreased": c.decreased}
+            agent["against"] = {"file": against, **counts, "total_changed": c.total_changed}
         out["agents"][name] = agent
     return out
 
 
-def show(
-    path: str, agents: list[str] | None = None, top: int = 20, against: str | None = None
-) -> str:
+def _text(data: dict[str, Any]) -> str:
     """The text `humaq qtable show` prints: `show_json`'s content as tables."""
-    data = show_json(path, agents=agents, top=top, against=against)
     meta = ", ".join(f"{k}={v}" for k, v in sorted(data["meta"].items())) or "none"
     lines = [
-        f"{path}: {data['format']} v{data['version']}, arbiter {data['arbiter']}",
+        f"{data['file']}: {data['format']} v{data['version']}, arbiter {data['arbiter']}",
         f"runs completed {data['runs_completed']}, updates {data['updates_total']}; meta: {meta}",
     ]
     for name, agent in data["agents"].items():
@@ -200,31 +173,20 @@ def show(
         if "against" in agent:
             c = agent["against"]
             lines.append(
-                f"  vs {against}: value increased {c['increased']}, decreased "
+                f"  vs {c['file']}: value increased {c['increased']}, decreased "
                 f"{c['decreased']}, total change {c['total_changed']}"
             )
         lines += _table(name, agent)
     return "\n".join(lines)
 
 
-def _check_policy(state: dict[str, Any], path: str) -> None:
-    agents = state.get("agents")
-    if state.get("schema") != POLICY_SCHEMA or not isinstance(agents, dict):
-        raise CliError(f"{path}: expected a HuMAQ policy state, got schema {state.get('schema')!r}")
-    missing = [name for name in AGENTS if name not in agents]
-    if missing:
-        raise CliError(f"{path}: expected tables for {list(AGENTS)}, missing {missing}")
-
-
 def _percepts(name: str, state: int, n_states: int) -> str:
     if name == "goal":
         clearance, base = split_goal_state(state)
-        b1, b2, b3, rep = decode_goal_state(base)
-        text = f"b={b1} {b2} {b3} rep={rep}"
+        text = "b={} {} {} rep={}".format(*decode_goal_state(base))
         return text if n_states <= N_GOAL_STATES else f"{text} c={clearance}"
     if name == "obstacle":
-        z1, z2, z3, rep = decode_obstacle_state(state)
-        return f"z={z1} {z2} {z3} rep={rep}"
+        return "z={} {} {} rep={}".format(*decode_obstacle_state(state))
     return "battery low" if state else "battery fine"
 
 
@@ -240,23 +202,20 @@ def _table(name: str, agent: dict[str, Any]) -> list[str]:
     rows = agent["rows"]
     joint = agent["actions"] == N_JOINT_ACTIONS
     labels = ["best joint actions"] if joint else ACTION_LABELS[name][: agent["actions"]]
-    width = 9
     pw = max([PERCEPTS_WIDTH, *(len(r["percepts"]) for r in rows)])
     head = f"  {'state':>5}  {'percepts':<{pw}} {'visits':>6}  " + " ".join(
-        f"{label:>{width}}" for label in labels
+        f"{label:>{CELL_WIDTH}}" for label in labels
     )
     out = [head, "  " + "-" * (len(head) - 2)]
     for r in rows:
         q = r["q"]
-        prefix = f"  {r['state']:>5}  {r['percepts']:<{pw}} {r['visits']:>6}  "
         if joint:
             best = np.argsort(-np.asarray(q), kind="stable")[:JOINT_BEST_SHOWN]
             cells = ", ".join(f"{_joint_label(int(a))}={q[a]:.2f}" for a in best)
         else:
-            cells = " ".join(
-                f"{v:>{width - 1}.2f}{'*' if a == r['greedy'] else ' '}" for a, v in enumerate(q)
-            )
-        out.append(prefix + cells)
+            cells = " ".join(f"{v:>{CELL_WIDTH - 1}.2f}{'*' if a == r['greedy'] else ' '}"
+                             for a, v in enumerate(q))  # fmt: skip
+        out.append(f"  {r['state']:>5}  {r['percepts']:<{pw}} {r['visits']:>6}  {cells}")
     out.append(f"  ({len(rows)} of {agent['states']} states shown; * = greedy action)")
     if name == "goal" and agent["states"] > N_GOAL_STATES:
         out.append("  (c = the clearance class of b1's range: [humaq.ranks] b1_clearance_edges_cm)")
@@ -270,7 +229,4 @@ def _table(name: str, agent: dict[str, Any]) -> list[str]:
 
 def _joint_label(action: int) -> str:
     decoded = decode_joint_action(action)
-    if decoded is None:
-        return "shutdown"
-    sector, level = decoded
-    return f"{45 * sector}deg/speed{level}"
+    return "shutdown" if decoded is None else f"{45 * decoded[0]}deg/speed{decoded[1]}"

@@ -21,15 +21,15 @@ import numpy as np
 
 from companion.cli import (
     EXIT_BAD_INPUT,
-    EXIT_CODES_HELP,
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     EXIT_NO_VEHICLE,
     EXIT_OK,
-    HelpFormatter,
+    add_vehicle_arguments,
+    command_parser,
 )
 from companion.cli.console import add_output_arguments, format_detail, format_update, setup_logging
-from companion.config import CompanionConfig, ConfigError, load_config, with_overrides
+from companion.config import CompanionConfig, ConfigError, load_config
 from companion.controller import (
     CONNECT_FAILED,
     GOAL,
@@ -57,8 +57,8 @@ from companion.record import RunPathError, check_run_dir, check_table_path
 
 log = logging.getLogger(__name__)
 
-DEFAULT_QTABLES = "qtables.npz"
-DEFAULT_RUNS = "runs"
+EXIT_OF_END = {GOAL: EXIT_OK, UPDATE_LIMIT: EXIT_OK, HUNGER: EXIT_OK, INTERRUPTED: EXIT_INTERRUPTED,
+               PREFLIGHT: EXIT_NO_VEHICLE, CONNECT_FAILED: EXIT_NO_VEHICLE}  # fmt: skip
 
 
 def identity_of(cfg: CompanionConfig) -> Identity:
@@ -66,55 +66,36 @@ def identity_of(cfg: CompanionConfig) -> Identity:
     return Identity(i.sysid, i.compid, i.autopilot_sysid, i.autopilot_compid)
 
 
-def signing_of(cfg: CompanionConfig) -> Signing | None:
-    s = cfg.link.signing
-    key = load_signing_key(s.key_file or None, s.key_env or None)
-    return None if key is None else Signing(key, s.reject_unsigned, s.link_id)
-
-
 def link_opener(cfg: CompanionConfig, url: str) -> Callable[[], Link]:
     """A function that (re)opens the configured link; used at start and after link loss.
     A malformed URL or signing key is a LinkError here, before anything is opened."""
     check_url(url)
-    identity, signing = identity_of(cfg), signing_of(cfg)
-    return lambda: open_link(
-        url, identity, signing=signing, connect_timeout_s=cfg.link.connect_timeout_s
-    )
+    s = cfg.link.signing
+    key = load_signing_key(s.key_file or None, s.key_env or None)
+    signing = None if key is None else Signing(key, s.reject_unsigned, s.link_id)
+    identity, timeout_s = identity_of(cfg), cfg.link.connect_timeout_s
+    return lambda: open_link(url, identity, signing=signing, connect_timeout_s=timeout_s)
 
 
 def _say(line: str) -> None:
-    """A line of the run's output, flushed at once: under systemd stdout is a pipe to the
-    journal, and an update line should be there when it happens."""
+    """Flushed at once: under systemd stdout is a pipe to the journal."""
     print(line, flush=True)
-
-
-def exit_code(summary: RunSummary) -> int:
-    if summary.end_reason in (GOAL, UPDATE_LIMIT, HUNGER):
-        return EXIT_OK
-    if summary.end_reason == INTERRUPTED:
-        return EXIT_INTERRUPTED
-    if summary.end_reason in (PREFLIGHT, CONNECT_FAILED):
-        return EXIT_NO_VEHICLE
-    return EXIT_FAILED
 
 
 @contextmanager
 def stop_on_signals() -> Iterator[Callable[[], bool]]:
     """SIGINT/SIGTERM set a flag the controller checks, so the run ends cleanly."""
-    flag = {"stop": False}
-
-    def handler(signum: int, _frame: Any) -> None:
-        flag["stop"] = True
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop: list[int] = []
+    old = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
+           for s in (signal.SIGINT, signal.SIGTERM)}  # fmt: skip
     try:
-        yield lambda: flag["stop"]
+        yield lambda: bool(stop)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
 
 
-def default_run_dir(root: str | Path = DEFAULT_RUNS) -> Path:
+def default_run_dir(root: str | Path = "runs") -> Path:
     return Path(root) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
 
 
@@ -130,6 +111,11 @@ def run_once(
 ) -> int:
     """Build the link and the HuMAQ policy, run, print the summary; shared with `humaq demo`
     (which adds run.json entries the companion cannot know: `record_extra`, the mission)."""
+
+    def fail(code: int, message: object) -> int:
+        print(f"humaq companion: {message}", file=sys.stderr)
+        return code
+
     try:
         policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
         opener = link_opener(cfg, url)
@@ -137,16 +123,13 @@ def run_once(
             check_table_path(qtables)  # writable now, or the run's learning would be lost
         check_run_dir(run_dir)
     except HumaqConfigError as exc:  # the [humaq] table of the user's config file
-        print(f"humaq companion: {cfg.source}: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return fail(EXIT_BAD_INPUT, f"{cfg.source}: {exc}")
     except (LinkError, RunPathError) as exc:
-        print(f"humaq companion: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return fail(EXIT_BAD_INPUT, exc)
     try:
         link = opener()
     except LinkError as exc:
-        print(f"humaq companion: {exc}", file=sys.stderr)
-        return EXIT_NO_VEHICLE
+        return fail(EXIT_NO_VEHICLE, exc)
 
     def on_update(rec: UpdateRecord, obs: Observation) -> None:
         _say(format_update(rec, obs))
@@ -155,24 +138,13 @@ def run_once(
 
     try:
         with stop_on_signals() as stop:
-            summary = run_mission(
-                link,
-                cfg,
-                policy,
-                run_dir,
-                qtables_path=qtables,
-                on_update=on_update,
-                stop_requested=stop,
-                link_factory=opener,
-                connect_url=url,
-                record_extra=record_extra,
-            )
+            summary = run_mission(link, cfg, policy, run_dir, qtables_path=qtables,
+                                  on_update=on_update, stop_requested=stop, link_factory=opener,
+                                  connect_url=url, record_extra=record_extra)  # fmt: skip
     except (QTableError, PolicyStateError) as exc:
-        print(f"humaq companion: Q-table file: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return fail(EXIT_BAD_INPUT, f"Q-table file: {exc}")
     except RunPathError as exc:
-        print(f"humaq companion: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return fail(EXIT_BAD_INPUT, exc)
     finally:
         link.close()
     code = exit_code(summary)
@@ -189,6 +161,10 @@ def run_once(
     return code
 
 
+def exit_code(summary: RunSummary) -> int:
+    return EXIT_OF_END.get(summary.end_reason, EXIT_FAILED)
+
+
 def add_preset_argument(p: argparse.ArgumentParser) -> None:
     """`--preset NAME`: the same switch as `preset = NAME` in the config's [humaq] table."""
     p.add_argument(
@@ -200,25 +176,14 @@ def add_preset_argument(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="humaq companion",
-        description="One HuMAQ run: sweep, learn, steer an ArduPilot Rover in GUIDED.",
-        epilog=__doc__.split("\n\n", 1)[1] + "\n" + EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
+    p = command_parser(
+        "humaq companion",
+        "One HuMAQ run: sweep, learn, steer an ArduPilot Rover in GUIDED.",
+        __doc__.split("\n\n", 1)[1],
     )
-    p.add_argument(
-        "--connect",
-        metavar="URL",
-        help="tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or a serial DEVICE,BAUD "
-        "(e.g. /dev/ttyAMA0,921600) (default: [link] url of the config, tcp:127.0.0.1:5760)",
-    )
-    p.add_argument("--config", metavar="FILE", help="TOML overlaying companion/defaults.toml")
-    p.add_argument(
-        "--qtables",
-        metavar="FILE",
-        default=DEFAULT_QTABLES,
-        help="Q-table file carried between runs",
-    )
+    add_vehicle_arguments(p)
+    p.add_argument("--qtables", metavar="FILE", default="qtables.npz", help="Q-table file "
+                   "carried between runs")  # fmt: skip
     p.add_argument("--run-dir", metavar="DIR", help="run record (default: runs/<UTC time>)")
     p.add_argument("--max-updates", type=int, metavar="N", help="end after N updates")
     p.add_argument("--seed", type=int, metavar="N", help="seed of all randomness")
@@ -232,26 +197,25 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level)
+    given = {
+        ("run", "max_updates"): args.max_updates,
+        ("run", "seed"): args.seed,
+        ("goal", "light_threshold"): args.goal_threshold,
+        ("humaq", "preset"): args.preset,
+    }
     overrides: dict[str, Any] = {}
-    if args.max_updates is not None:
-        overrides.setdefault("run", {})["max_updates"] = args.max_updates
-    if args.seed is not None:
-        overrides.setdefault("run", {})["seed"] = args.seed
-    if args.goal_threshold is not None:
-        overrides["goal"] = {"light_threshold": args.goal_threshold}
-    if args.preset is not None:
-        overrides["humaq"] = {"preset": args.preset}
+    for (table, key), value in given.items():
+        if value is not None:
+            overrides.setdefault(table, {})[key] = value
     try:
-        cfg = load_config(args.config)
-        if overrides:
-            cfg = with_overrides(cfg, overrides)
+        cfg = load_config(args.config, overrides)
     except ConfigError as exc:
         print(f"humaq companion: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    url = args.connect or cfg.link.url
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir()
     qtables = Path(args.qtables) if args.qtables else None
-    return run_once(cfg, url, qtables, run_dir, json_out=args.json, verbose=args.verbose)
+    return run_once(cfg, args.connect or cfg.link.url, qtables, run_dir, json_out=args.json,
+                    verbose=args.verbose)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from companion.config import CompanionConfig, ConfigError, load_config
-from companion.humaq import QTableError, load_state
-from companion.tablefile import check_table_archive, read_only_message
+from companion.humaq import QTableError
+from companion.tablefile import load_read_only
 
 TLOG_NAME = "mavlink.tlog"
 CONFIG_NAME = "config.toml"
@@ -48,11 +48,9 @@ class RunInputs:
 def load_tables(path: Path) -> dict[str, Any]:
     """A table replay only reads: a damaged file is an error that never advises deleting it."""
     try:
-        check_table_archive(path, carried=False)
-        state, _meta = load_state(path)
+        return load_read_only(path)
     except QTableError as exc:
-        raise ReplayError(read_only_message(str(exc), path)) from None
-    return state
+        raise ReplayError(str(exc)) from None
 
 
 def resolve_inputs(
