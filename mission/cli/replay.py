@@ -5,8 +5,6 @@ update (sweep, states, decision, rewards), how the run ended and what the log he
 --qtables/--config on a run directory it evaluates other tables or settings on the recorded
 sweeps (what-if); on a bare tlog they are the recorded run's own inputs.
 
-Exit codes (the humaq convention): 0 replayed (and verified), 1 --verify found
-mismatches, 2 bad input.
 Nothing is written except the plots: the run directory and tables are only read.
 """
 
@@ -18,13 +16,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from companion.cli import (
-    EXIT_BAD_INPUT,
-    EXIT_CODES_HELP,
-    EXIT_FAILED,
-    EXIT_OK,
-    HelpFormatter,
-)
+from companion.cli import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, command_parser
 from companion.cli.console import format_detail, format_update
 from mission.replay import ReplayError, ReplayResult, replay_path
 from mission.replay.settings import ReplaySettingsError, load_settings
@@ -37,11 +29,10 @@ EXIT_MISMATCH = EXIT_FAILED  # --verify found mismatches
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="humaq replay",
-        description="Mission log replay and verification of a recorded HuMAQ run.",
-        epilog=__doc__.split("\n\n", 2)[2] + "\n" + EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
+    p = command_parser(
+        "humaq replay",
+        "Mission log replay and verification of a recorded HuMAQ run.",
+        __doc__.split("\n\n", 2)[2],
     )
     p.add_argument("source", metavar="RUN_DIR|TLOG", help="a run directory or a tlog file")
     p.add_argument(
@@ -69,10 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="mission whose lamp and obstacles the trajectory shows (default: run.json's)",
     )
     p.add_argument(
-        "--settings",
-        type=Path,
-        metavar="FILE",
-        help="replay settings TOML over mission/replay/defaults.toml",
+        "--settings", type=Path, metavar="FILE", help="TOML over mission/replay/defaults.toml"
     )
     p.add_argument(
         "--after",

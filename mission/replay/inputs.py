@@ -16,11 +16,6 @@ from companion.humaq import QTableError
 from companion.tablefile import load_read_only
 
 TLOG_NAME = "mavlink.tlog"
-CONFIG_NAME = "config.toml"
-RUN_JSON = "run.json"
-INITIAL_TABLES = "qtables_initial.npz"
-FINAL_TABLES = "qtables_final.npz"
-UPDATES_NAME = "updates.jsonl"
 
 
 class ReplayError(ValueError):
@@ -29,7 +24,8 @@ class ReplayError(ValueError):
 
 @dataclass
 class RunInputs:
-    """What a replay starts from; anything unknown is None."""
+    """What a replay starts from; anything unknown is None (the controller can be re-run
+    once the configuration is known: the tables may be seeded fresh)."""
 
     tlog: Path
     run_dir: Path | None = None
@@ -38,11 +34,6 @@ class RunInputs:
     final_state: dict[str, Any] | None = None
     run_json: dict[str, Any] = field(default_factory=dict)
     recorded_updates: list[dict[str, Any]] = field(default_factory=list)
-
-    @property
-    def can_rerun(self) -> bool:
-        """The controller can be re-run: configuration known (tables may be seeded fresh)."""
-        return self.config is not None
 
 
 def load_tables(path: Path) -> dict[str, Any]:
@@ -53,46 +44,49 @@ def load_tables(path: Path) -> dict[str, Any]:
         raise ReplayError(str(exc)) from None
 
 
-def resolve_inputs(
-    source: str | Path, *, config_path: Path | None = None, qtables_path: Path | None = None
-) -> RunInputs:
-    """A run directory's record, or a bare tlog with an optional config and initial tables."""
-    src = Path(source)
-    if src.is_dir():
-        tlog = src / TLOG_NAME
-        if not tlog.is_file():
-            raise ReplayError(f"{src}: not a run directory (expected {TLOG_NAME} in it)")
-        inputs = RunInputs(tlog=tlog, run_dir=src)
-        if (src / RUN_JSON).is_file():
-            try:
-                inputs.run_json = json.loads((src / RUN_JSON).read_text())
-            except json.JSONDecodeError as exc:
-                raise ReplayError(f"{src / RUN_JSON}: not valid JSON ({exc})") from None
-        if (src / CONFIG_NAME).is_file():
-            inputs.config = _config(src / CONFIG_NAME)
-        if (src / INITIAL_TABLES).is_file():
-            inputs.initial_state = load_tables(src / INITIAL_TABLES)
-        if (src / FINAL_TABLES).is_file():
-            inputs.final_state = load_tables(src / FINAL_TABLES)
-        if (src / UPDATES_NAME).is_file():
-            inputs.recorded_updates = _read_updates(src / UPDATES_NAME)
-        return inputs
-    if not src.exists():
-        raise ReplayError(f"{src}: no such run directory or tlog")
-    # a bare tlog: --config / --qtables describe the recorded run itself
-    inputs = RunInputs(tlog=src)
-    if config_path is not None:
-        inputs.config = _config(config_path)
-    if qtables_path is not None:
-        inputs.initial_state = load_tables(qtables_path)
-    return inputs
-
-
 def _config(path: Path) -> CompanionConfig:
     try:
         return load_config(path)
     except ConfigError as exc:
         raise ReplayError(str(exc)) from None
+
+
+def resolve_inputs(
+    source: str | Path, *, config_path: Path | None = None, qtables_path: Path | None = None
+) -> RunInputs:
+    """A run directory's record, or a bare tlog with an optional config and initial tables."""
+    src = Path(source)
+    if not src.is_dir():
+        if not src.exists():
+            raise ReplayError(f"{src}: no such run directory or tlog")
+        # a bare tlog: --config / --qtables describe the recorded run itself
+        return RunInputs(
+            tlog=src,
+            config=None if config_path is None else _config(config_path),
+            initial_state=None if qtables_path is None else load_tables(qtables_path),
+        )
+    if not (src / TLOG_NAME).is_file():
+        raise ReplayError(f"{src}: not a run directory (expected {TLOG_NAME} in it)")
+
+    def read(name: str, how: Any, default: Any = None) -> Any:
+        return how(src / name) if (src / name).is_file() else default
+
+    return RunInputs(
+        tlog=src / TLOG_NAME,
+        run_dir=src,
+        run_json=read("run.json", _read_json, {}),
+        config=read("config.toml", _config),
+        initial_state=read("qtables_initial.npz", load_tables),
+        final_state=read("qtables_final.npz", load_tables),
+        recorded_updates=read("updates.jsonl", _read_updates, []),
+    )
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ReplayError(f"{path}: not valid JSON ({exc})") from None
 
 
 def _read_updates(path: Path) -> list[dict[str, Any]]:

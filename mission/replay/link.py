@@ -25,10 +25,6 @@ class ReplayEnded(LinkLost):
 class ReplayLink(Link):
     """A Link over recorded incoming messages; see the module docstring."""
 
-    # `recv` hands out the next recorded message itself, never queues one; a plain 0, not
-    # Link's property, since the controller asks at every stop poll (messages_consumed)
-    queued = 0
-
     def __init__(
         self,
         incoming: Iterable[MAVLinkMessage],
@@ -44,23 +40,10 @@ class ReplayLink(Link):
         self.commands_sent = 0  # sent messages other than the (wall-clock) HEARTBEAT
         self._losses = deque(link_losses)
         self._down = False
-        # `delivered` from which _check_loss has something to do (0 while the link is down,
-        # the next recorded loss's position, or never): recv and send test only this
-        self._check_at = math.inf
-        self._next_check()
-
-    def _next_check(self) -> None:
-        if self._down:
-            self._check_at = 0
-        elif self._losses:
-            self._check_at = self._losses[0].get("after_messages", math.inf)
-        else:
-            self._check_at = math.inf
 
     def recv(self, timeout_s: float) -> MAVLinkMessage | None:
         """The next recorded message; the wait is irrelevant (the log is all there)."""
-        if self.delivered >= self._check_at:
-            self._check_loss(on_send=False)
+        self._check_loss(on_send=False)
         msg = next(self._incoming, None)
         if msg is None:
             raise ReplayEnded(f"end of the recorded log after {self.delivered} messages")
@@ -79,7 +62,6 @@ class ReplayLink(Link):
             return  # the recorded sends at this point went out; the receive found the loss
         end = self._losses.popleft()
         self._down = True
-        self._next_check()
         # queued by the recorded link but never handed out: in the log, not to be delivered
         for _ in range(int(end.get("skipped", 0))):
             if next(self._incoming, None) is None:
@@ -89,15 +71,15 @@ class ReplayLink(Link):
 
     def send(self, msg: MAVLinkMessage) -> None:
         """Encode like a live link (sequence numbers, signing) and keep the message."""
-        if self.delivered >= self._check_at:
-            self._check_loss(on_send=True)
+        self._check_loss(on_send=True)
         super().send(msg)
         self.sent.append(msg)
         if msg.get_type() not in NOT_COMPARED:
             self.commands_sent += 1
 
+    # nothing is on the other end: the captured message is the record
     def _write(self, data: bytes) -> None:
-        pass  # nothing is on the other end: the captured message is the record
+        pass
 
     def _read(self) -> bytes:
         return b""
@@ -118,6 +100,5 @@ class ReplayLink(Link):
             self._losses.popleft()
             raise LinkError("replay: the recorded reconnect attempt failed to open here")
         self._down = False
-        self._next_check()
         self._closed = False
         return self

@@ -15,10 +15,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Polygon, Rectangle
 
-from mission.replay.run import ReplayResult
-from mission.replay.settings import PlotSettings
-
 if TYPE_CHECKING:
+    from mission.replay.run import ReplayResult
+    from mission.replay.settings import PlotSettings
     from sitl.missions import Mission
 
 AGENT_ORDER = ("hunger", "obstacle", "goal")
@@ -26,19 +25,17 @@ AGENT_ORDER = ("hunger", "obstacle", "goal")
 
 def _figure(settings: PlotSettings, rows: int = 1, cols: int = 1) -> tuple[Figure, np.ndarray]:
     fig = Figure(figsize=settings.figsize, dpi=settings.dpi, layout="constrained")
-    axes = np.atleast_1d(fig.subplots(rows, cols))
-    return fig, axes
+    return fig, np.atleast_1d(fig.subplots(rows, cols))
 
 
-def _draw_mission(ax: Any, mission: Mission) -> None:
-    """Arena, obstacles and lamps in the map frame (east right, north up)."""
+def draw_mission(ax: Any, mission: Mission) -> None:
+    """Arena, obstacles, lamps and their goal radius in the map frame (east right, north up);
+    also the env's top view (`mission.gym.render`)."""
     from sitl.world import Box, Circle, Wall
 
     a = mission.arena
-    ax.add_patch(
-        Rectangle((a.y_min, a.x_min), a.y_max - a.y_min, a.x_max - a.x_min,
-                  fill=False, edgecolor="0.3", linewidth=1.5, label="arena")
-    )  # fmt: skip
+    ax.add_patch(Rectangle((a.y_min, a.x_min), a.y_max - a.y_min, a.x_max - a.x_min,
+                           fill=False, edgecolor="0.3", linewidth=1.5, label="arena"))  # fmt: skip
     for ob in mission.obstacles:
         if isinstance(ob, Circle):
             ax.add_patch(CirclePatch((ob.y, ob.x), ob.radius, color="0.45"))
@@ -50,10 +47,8 @@ def _draw_mission(ax: Any, mission: Mission) -> None:
     for lamp in mission.lamps:
         ax.plot(lamp.y, lamp.x, marker="*", markersize=16, color="gold",
                 markeredgecolor="darkorange", linestyle="none", label="lamp")  # fmt: skip
-        ax.add_patch(
-            CirclePatch((lamp.y, lamp.x), mission.goal.radius_m, fill=False,
-                        linestyle="--", edgecolor="darkorange")
-        )  # fmt: skip
+        ax.add_patch(CirclePatch((lamp.y, lamp.x), mission.goal.radius_m, fill=False,
+                                 linestyle="--", edgecolor="darkorange"))  # fmt: skip
 
 
 def plot_trajectory(
@@ -63,7 +58,7 @@ def plot_trajectory(
     fig, axes = _figure(settings)
     ax = axes[0]
     if mission is not None:
-        _draw_mission(ax, mission)
+        draw_mission(ax, mission)
     if tel.positions:
         xs = np.array([p[1] for p in tel.positions])
         ys = np.array([p[2] for p in tel.positions])
@@ -87,14 +82,14 @@ def plot_trajectory(
 
 
 def _sweep_matrix(result: ReplayResult) -> tuple[np.ndarray, np.ndarray, str]:
+    """Light and range per update (rows) and sector, or per sweep seen when not re-run."""
     if result.steps:
-        light = np.array([s.obs.sweep.light for s in result.steps], dtype=float)
-        rng = np.array([s.obs.sweep.range_cm for s in result.steps], dtype=float)
-        return light, rng, "update"
-    sweeps = result.telemetry.sweeps
-    light = np.array([[np.nan if v is None else v for v in s.light] for s in sweeps], dtype=float)
-    rng = np.array([[np.nan if v is None else v for v in s.range_cm] for s in sweeps], dtype=float)
-    return light, rng, "sweep seen in the log"
+        sweeps, what = [s.obs.sweep for s in result.steps], "update"
+    else:
+        sweeps, what = result.telemetry.sweeps, "sweep seen in the log"
+    light, rng = ([[np.nan if v is None else v for v in getattr(s, name)] for s in sweeps]
+                  for name in ("light", "range_cm"))  # fmt: skip
+    return np.array(light, dtype=float), np.array(rng, dtype=float), what
 
 
 def plot_sweeps(result: ReplayResult, path: Path, settings: PlotSettings) -> None:

@@ -34,7 +34,8 @@ class Step:
 
 
 class RecordingPolicy:
-    """Wraps the replayed policy and keeps every (observation, decision, learning) step."""
+    """Wraps the replayed policy (begin_run, end_run and the state calls go straight to it)
+    and keeps every (observation, decision, learning) step."""
 
     def __init__(self, inner: HuMAQ, link: ReplayLink) -> None:
         self.inner = inner
@@ -42,8 +43,8 @@ class RecordingPolicy:
         self.steps: list[Step] = []
         self._open: tuple[Observation, Decision, int] | None = None
 
-    def begin_run(self, run_index: int) -> None:
-        self.inner.begin_run(run_index)
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
 
     def decide(self, obs: Observation) -> Decision:
         decision = self.inner.decide(obs)
@@ -52,21 +53,10 @@ class RecordingPolicy:
 
     def learn(self, next_obs: Observation, reached_goal: bool) -> UpdateRecord:
         record = self.inner.learn(next_obs, reached_goal)
-        if self._open is None:
-            raise RuntimeError("learn() without a decide() before it: Policy protocol broken")
+        assert self._open is not None  # the controller decides before it learns
         obs, decision, before = self._open
         self.steps.append(Step(obs, decision, next_obs, reached_goal, record, before))
-        self._open = None
         return record
-
-    def end_run(self) -> None:
-        self.inner.end_run()
-
-    def state_dict(self) -> dict[str, Any]:
-        return self.inner.state_dict()
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.inner.load_state_dict(state)
 
 
 def build_policy(
@@ -81,9 +71,8 @@ def build_policy(
     recorded = recorded or {}
     try:
         hcfg = load_humaq_config(_with_preset(recorded.get("humaq", config.humaq)))
-        arbiter = state.get("arbiter") if state else None
         rng = np.random.default_rng(config.run.seed)
-        policy = HuMAQ(hcfg, rng, arbiter=arbiter)
+        policy = HuMAQ(hcfg, rng, arbiter=state.get("arbiter") if state else None)
         if state is not None:
             policy.load_state_dict(state)
         if "rng_state" in recorded:

@@ -17,29 +17,13 @@ from typing import Any
 from pymavlink import mavextra, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.config import RangeConfig
+from companion.config import CompanionConfig
 from companion.sensors import Rangefinder
 from mission.replay.tlog import TlogRecord
 
-_MS_PER_S = 1000.0
-_MV_PER_V = 1000.0
-_UNKNOWN_MV = 65535  # UINT16_MAX: SYS_STATUS voltage / GLOBAL_POSITION_INT hdg unknown
-_CDEG_PER_DEG = 100.0
-_MODE_NAMES = mavutil.mode_mapping_bynumber(mavlink.MAV_TYPE_GROUND_ROVER)
-
-
-@dataclass(frozen=True)
-class HeadSettings:
-    """Enough of the companion's configuration to read head and sensor traffic."""
-
-    servo: int  # the head's servo output number (DO_SET_SERVO param1)
-    pwm_us: tuple[int, ...]  # PWM per sector 0..7
-    light_name: str  # NAMED_VALUE_FLOAT name of the light sensor
-    rangefinder: RangeConfig  # the head's rangefinder (id, max range) as the companion has it
-
-    def sector_of(self, pwm: float) -> int:
-        """The sector whose calibrated PWM is nearest to `pwm`."""
-        return min(range(len(self.pwm_us)), key=lambda k: abs(self.pwm_us[k] - pwm))
+UINT16_MAX = 65535  # SYS_STATUS voltage / GLOBAL_POSITION_INT hdg unknown
+MODE_NAMES = mavutil.mode_mapping_bynumber(mavlink.MAV_TYPE_GROUND_ROVER)
+SETPOINTS = ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
 
 
 @dataclass(frozen=True)
@@ -89,65 +73,31 @@ def _local_xy(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, 
     return north, east
 
 
-class _SweepBuilder:
-    """Groups head commands and the samples that followed each into sweeps of 8 sectors."""
-
-    def __init__(self, head: HeadSettings) -> None:
-        self.head = head
-        n = len(head.pwm_us)
-        self._light: list[float | None] = [None] * n
-        self._range: list[float | None] = [None] * n
-        self._order: list[int] = []
-        self._sector: int | None = None
-        self._last_t = 0.0
-        self.sweeps: list[PassiveSweep] = []
-
-    def command(self, pwm: float) -> None:
-        sector = self.head.sector_of(pwm)
-        if self._order and len(set(self._order)) == len(self.head.pwm_us):
-            self._emit()
-        if not self._order or self._order[-1] != sector:
-            self._order.append(sector)
-        self._sector = sector
-
-    def light(self, t: float, value: float) -> None:
-        if self._sector is not None:
-            self._light[self._sector] = value
-            self._last_t = t
-
-    def range(self, t: float, cm: float) -> None:
-        if self._sector is not None:
-            self._range[self._sector] = cm
-            self._last_t = t
-
-    def _emit(self) -> None:
-        self.sweeps.append(
-            PassiveSweep(tuple(self._light), tuple(self._range), tuple(self._order), self._last_t)
-        )
-        n = len(self.head.pwm_us)
-        self._light, self._range, self._order = [None] * n, [None] * n, []
-
-    def finish(self) -> None:
-        if self._order and len(set(self._order)) == len(self.head.pwm_us):
-            self._emit()
+def _text(value: str | bytes) -> str:
+    return (value.decode() if isinstance(value, bytes) else value).rstrip("\x00")
 
 
 class TelemetryBuilder:
-    """Collects `Telemetry` one record at a time, so replay reads the log in one pass."""
+    """Collects `Telemetry` one record at a time, so replay reads the log in one pass.
+
+    Head commands and the samples that follow each are grouped into sweeps: a sweep ends
+    when every sector has been commanded and the head is sent on."""
 
     def __init__(
-        self, head: HeadSettings, companion: tuple[int, int], autopilot: tuple[int, int] = (1, 1)
+        self, config: CompanionConfig, companion: tuple[int, int], autopilot: tuple[int, int]
     ) -> None:
-        self.head = head
-        self.companion = companion
-        self.autopilot = autopilot
+        self.pwm_us = config.head.pwm_us
+        self.servo = config.head.servo
+        self.light_name = config.sensors.light.name
+        self.companion, self.autopilot = companion, autopilot
         self.tel = Telemetry()
         self._t = 0.0
         self._origin: tuple[float, float] | None = None
-        self._have_local = False
         self._last_mode: tuple[str, bool] | None = None
-        self._sweeps = _SweepBuilder(head)
-        self._rangefinder = Rangefinder(head.rangefinder)  # the companion's own reading
+        self._rangefinder = Rangefinder(config.sensors.range)  # the companion's own reading
+        self._new_sweep()
+        self._sector: int | None = None
+        self._sample_t = 0.0  # vehicle time of the sweep's last sample
         self._incoming = {
             "NAMED_VALUE_FLOAT": self._named_value,
             "DISTANCE_SENSOR": self._distance,
@@ -155,8 +105,8 @@ class TelemetryBuilder:
             "GLOBAL_POSITION_INT": self._global_position,
             "HEARTBEAT": self._heartbeat,
             "SYS_STATUS": self._sys_status,
-            "COMMAND_ACK": self._ack,
-            "STATUSTEXT": self._statustext,
+            "COMMAND_ACK": lambda m: self.tel.acks.update([(m.command, m.result)]),
+            "STATUSTEXT": lambda m: self.tel.statustext.append((self._t, _text(m.text))),
         }
 
     def feed(
@@ -175,7 +125,7 @@ class TelemetryBuilder:
                 tel.incoming += 1
                 boot_ms = getattr(msg, "time_boot_ms", None)
                 if boot_ms is not None:
-                    self._t = boot_ms / _MS_PER_S
+                    self._t = boot_ms / 1000.0
                     if tel.first_time_s is None:
                         tel.first_time_s = self._t
                 handler = self._incoming.get(msg.get_type())
@@ -183,7 +133,7 @@ class TelemetryBuilder:
                     handler(msg)
                 yield msg
             elif rec.source == self.companion:
-                self.add_outgoing(msg)
+                self._outgoing(msg)
                 if both:
                     yield msg
                 elif keep is not None:
@@ -191,33 +141,57 @@ class TelemetryBuilder:
             else:
                 tel.other_sources += 1
 
-    def add_outgoing(self, msg: Any) -> None:
-        """A message the companion sent."""
+    def finish(self) -> Telemetry:
+        """The telemetry of everything fed, with the last sweep if it was complete."""
+        if self.tel.first_time_s is not None:
+            self.tel.last_time_s = self._t
+        self._end_sweep()
+        return self.tel
+
+    # -- sweeps ----------------------------------------------------------------------------
+
+    def _new_sweep(self) -> None:
+        n = len(self.pwm_us)
+        self._light: list[float | None] = [None] * n
+        self._range: list[float | None] = [None] * n
+        self._order: list[int] = []
+
+    def _end_sweep(self) -> None:
+        if len(set(self._order)) == len(self.pwm_us):
+            sweep = PassiveSweep(tuple(self._light), tuple(self._range), tuple(self._order),
+                                 self._sample_t)  # fmt: skip
+            self.tel.sweeps.append(sweep)
+            self._new_sweep()
+
+    def _head_command(self, pwm: float) -> None:
+        sector = min(range(len(self.pwm_us)), key=lambda k: abs(self.pwm_us[k] - pwm))
+        self._end_sweep()
+        if not self._order or self._order[-1] != sector:
+            self._order.append(sector)
+        self._sector = sector
+
+    def _sample(self, series: list[float | None], value: float) -> None:
+        if self._sector is not None:
+            series[self._sector] = value
+            self._sample_t = self._t
+
+    # -- messages --------------------------------------------------------------------------
+
+    def _outgoing(self, msg: Any) -> None:
         tel = self.tel
         tel.outgoing += 1
         mtype = msg.get_type()
         if mtype == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO:
-            if int(msg.param1) == self.head.servo:
+            if int(msg.param1) == self.servo:
                 tel.servo_commands.append((self._t, int(msg.param2)))
-                self._sweeps.command(msg.param2)
-        elif mtype in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
+                self._head_command(msg.param2)
+        elif mtype in SETPOINTS:
             tel.setpoints.append((self._t, mtype))
 
-    def finish(self) -> Telemetry:
-        """The telemetry of everything fed, with the last sweep if it was complete."""
-        tel = self.tel
-        if tel.first_time_s is not None:
-            tel.last_time_s = self._t
-        self._sweeps.finish()
-        tel.sweeps.extend(self._sweeps.sweeps)
-        return tel
-
     def _named_value(self, msg: Any) -> None:
-        name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
-        if name.rstrip("\x00") == self.head.light_name:
-            value = float(msg.value)
-            self.tel.light.append((self._t, value))
-            self._sweeps.light(self._t, value)
+        if _text(msg.name) == self.light_name:
+            self.tel.light.append((self._t, float(msg.value)))
+            self._sample(self._light, float(msg.value))
 
     def _distance(self, msg: Any) -> None:
         before = self._rangefinder.latest
@@ -225,21 +199,20 @@ class TelemetryBuilder:
         sample = self._rangefinder.latest
         if sample is not None and sample is not before:
             self.tel.range_cm.append((self._t, sample.value))
-            self._sweeps.range(self._t, sample.value)
+            self._sample(self._range, sample.value)
 
     def _local_position(self, msg: Any) -> None:
         tel = self.tel
-        if not self._have_local:
+        if tel.positions_source != "LOCAL_POSITION_NED":
             tel.positions.clear()  # the world frame wins over the GPS-derived one
-            self._have_local = True
+            tel.positions_source = "LOCAL_POSITION_NED"
         tel.positions.append((self._t, msg.x, msg.y))
-        tel.positions_source = "LOCAL_POSITION_NED"
 
     def _global_position(self, msg: Any) -> None:
         tel = self.tel
-        if msg.hdg != _UNKNOWN_MV:
-            tel.headings.append((self._t, msg.hdg / _CDEG_PER_DEG))
-        if not self._have_local and (msg.lat or msg.lon):
+        if msg.hdg != UINT16_MAX:
+            tel.headings.append((self._t, msg.hdg / 100.0))
+        if tel.positions_source != "LOCAL_POSITION_NED" and (msg.lat or msg.lon):
             lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
             self._origin = self._origin or (lat, lon)
             tel.positions.append((self._t, *_local_xy(*self._origin, lat, lon)))
@@ -247,7 +220,7 @@ class TelemetryBuilder:
 
     def _heartbeat(self, msg: Any) -> None:
         state = (
-            _MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}"),
+            MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}"),
             bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
         )
         if state != self._last_mode:
@@ -255,15 +228,8 @@ class TelemetryBuilder:
             self._last_mode = state
 
     def _sys_status(self, msg: Any) -> None:
-        if msg.voltage_battery not in (0, _UNKNOWN_MV):
-            self.tel.battery_v.append((self._t, msg.voltage_battery / _MV_PER_V))
-
-    def _ack(self, msg: Any) -> None:
-        self.tel.acks[(msg.command, msg.result)] += 1
-
-    def _statustext(self, msg: Any) -> None:
-        text = msg.text.decode() if isinstance(msg.text, bytes) else msg.text
-        self.tel.statustext.append((self._t, text.rstrip("\x00")))
+        if msg.voltage_battery not in (0, UINT16_MAX):
+            self.tel.battery_v.append((self._t, msg.voltage_battery / 1000.0))
 
 
 def summary_lines(tel: Telemetry) -> list[str]:
@@ -279,12 +245,11 @@ def summary_lines(tel: Telemetry) -> list[str]:
     if tel.battery_v:
         volts = [v for _, v in tel.battery_v]
         lines.append(f"battery: {max(volts):.2f} V -> {volts[-1]:.2f} V (min {min(volts):.2f} V)")
-    if tel.light:
-        values = [v for _, v in tel.light]
-        lines.append(f"light: {len(values)} samples, {min(values):.0f}..{max(values):.0f} counts")
-    if tel.range_cm:
-        values = [v for _, v in tel.range_cm]
-        lines.append(f"range: {len(values)} samples, {min(values):.0f}..{max(values):.0f} cm")
+    for name, series, unit in (("light", tel.light, "counts"), ("range", tel.range_cm, "cm")):
+        if series:
+            values = [v for _, v in series]
+            lines.append(f"{name}: {len(values)} samples, {min(values):.0f}..{max(values):.0f} "
+                         f"{unit}")  # fmt: skip
     lines.append(
         f"head: {len(tel.servo_commands)} servo commands, {len(tel.sweeps)} full sweeps; "
         f"{len(tel.setpoints)} setpoints"

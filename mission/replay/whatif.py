@@ -8,14 +8,14 @@ where the recorded decisions took it.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.config import ConfigError, with_overrides
+import tomlconf
+from companion.config import CompanionConfig, ConfigError, with_overrides
 from companion.humaq.types import Decision
-from mission.replay.inputs import ReplayError, RunInputs, load_tables
+from mission.replay.inputs import ReplayError, load_tables
 from mission.replay.policy import Step, build_policy
 
 
@@ -33,31 +33,28 @@ def _decision_json(d: Decision) -> dict[str, Any]:
 
 
 def what_if(
-    steps: list[Step], inputs: RunInputs, qtables: Path | None, config: Path | None
+    steps: list[Step],
+    recorded: CompanionConfig,
+    initial_state: dict[str, Any] | None,
+    qtables: Path | None,
+    config: Path | None,
 ) -> list[WhatIfDiff]:
     """Run the recorded observations through the alternative policy, open loop."""
-    assert inputs.config is not None
-    alt_cfg = inputs.config
+    alt_cfg = recorded
     if config is not None:
         try:
-            overrides = tomllib.loads(Path(config).read_text())
-            alt_cfg = with_overrides(inputs.config, overrides)
-        except (OSError, tomllib.TOMLDecodeError, ConfigError) as exc:
+            alt_cfg = with_overrides(recorded, tomlconf.read(config, ConfigError))
+        except ConfigError as exc:
             raise ReplayError(f"{config}: cannot use as alternative settings: {exc}") from None
-    state = load_tables(qtables) if qtables is not None else inputs.initial_state
-    alt = build_policy(alt_cfg, state)
+    alt = build_policy(alt_cfg, load_tables(qtables) if qtables is not None else initial_state)
     alt.begin_run(alt_cfg.run.run_index)
     diffs: list[WhatIfDiff] = []
-    threshold = alt_cfg.goal.light_threshold
     for step in steps:
         decision = alt.decide(step.obs)
-        if _decision_json(decision) != _decision_json(step.decision):
-            diffs.append(
-                WhatIfDiff(
-                    step.record.index, _decision_json(step.decision), _decision_json(decision)
-                )
-            )
+        mine, theirs = _decision_json(step.decision), _decision_json(decision)
+        if mine != theirs:
+            diffs.append(WhatIfDiff(step.record.index, mine, theirs))
         next_obs = step.obs if decision.shutdown else step.next_obs
-        alt.learn(next_obs, max(next_obs.sweep.light) >= threshold)
+        alt.learn(next_obs, max(next_obs.sweep.light) >= alt_cfg.goal.light_threshold)
     alt.end_run()
     return diffs
