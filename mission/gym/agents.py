@@ -24,13 +24,15 @@ from mission.methods import build_policy
 
 
 class Agent(Protocol):
-    """What `play_episode` drives: any learner with these four calls."""
+    """What `play_episode` drives: any learner with these four calls (a subclass inherits
+    the three that do nothing here)."""
 
     def begin_episode(self, index: int) -> None:
         """Episode `index` (0-based) starts."""
 
     def act(self, observation: Any, info: dict[str, Any]) -> int:
         """The action for `observation`."""
+        raise NotImplementedError
 
     def observe(
         self, reward: float, observation: Any, terminated: bool, truncated: bool,

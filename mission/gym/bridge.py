@@ -120,54 +120,43 @@ class CompanionRun:
         humaq: HumaqConfig,
         *,
         goal_reached: Callable[[], bool] | None = None,
-        stop_requested: Callable[[], bool] | None = None,
-        wall_clock: Callable[[], float] | None = None,
+        stop_requested: Callable[[], bool] = lambda: False,
         link_factory: Callable[[], Link] | None = None,
-        connect_url: str = "",
+        **run_kwargs: Any,
     ) -> None:
+        """`run_kwargs`: more of `run_mission`'s keywords (wall_clock, connect_url)."""
         self._events: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self._commands: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self.policy = EnvPolicy(humaq, self._events, self._commands, goal_reached)
         self.summary: RunSummary | None = None
         self._aborting = False
-        extra_stop = stop_requested or (lambda: False)
-        kwargs: dict[str, Any] = {"wall_clock": wall_clock} if wall_clock is not None else {}
         self._links = [link]  # every link the run opens (reconnects too): closed at its end
+
+        def reopen() -> Link:
+            assert link_factory is not None
+            self._links.append(link_factory())
+            return self._links[-1]
+
+        run_kwargs.update(
+            stop_requested=lambda: self._aborting or stop_requested(),
+            link_factory=reopen if link_factory else None,
+        )
         self._thread = threading.Thread(
             target=self._main,
             args=(link, config),
-            kwargs={
-                "stop_requested": lambda: self._aborting or extra_stop(),
-                "link_factory": self._recording(link_factory) if link_factory else None,
-                "connect_url": connect_url,
-                **kwargs,
-            },
+            kwargs=run_kwargs,
             name="humaq-companion-run",
             daemon=True,  # a forgotten env must not keep the interpreter alive
         )
 
-    def _recording(self, factory: Callable[[], Link]) -> Callable[[], Link]:
-        def reopen() -> Link:
-            link = factory()
-            self._links.append(link)
-            return link
-
-        return reopen
-
     def _main(self, link: Link, config: CompanionConfig, **kwargs: Any) -> None:
         try:
-            summary = run_mission(link, config, self.policy, None, **kwargs)
+            event: Event = Ended(run_mission(link, config, self.policy, None, **kwargs))
         except BaseException as exc:  # anything: the environment's thread must hear of it
-            self._close_links()
-            self._events.put(Failed(exc))
-        else:
-            self._close_links()
-            self._events.put(Ended(summary))
-
-    def _close_links(self) -> None:
-        for link in self._links:
-            if not link.closed:
-                link.close()
+            event = Failed(exc)
+        for opened in self._links:
+            opened.close()
+        self._events.put(event)
 
     def start(self) -> list[Event]:
         """Connect, bring up, sweep: the events up to the first decision (or the end)."""

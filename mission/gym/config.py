@@ -10,7 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import msgspec
 from msgspec import Meta
 
 import tomlconf
@@ -18,6 +17,7 @@ from tomlconf import Section, check
 
 VIRTUAL = "virtual"
 DEFAULTS = ("mission.gym", "defaults.toml")
+OPEN_TABLES = ("humaq", "companion", "sim")  # handed on to the core's, companion's, sim's loaders
 Name = Annotated[str, Meta(min_length=1)]
 Pixels = Annotated[int, Meta(ge=16)]
 
@@ -26,7 +26,7 @@ class GymConfigError(tomlconf.ConfigError):
     """A setting of the environment is unknown or has a wrong value."""
 
 
-class _Env(Section):
+class EnvSettings(Section):
     mission: Name
     link: Name
     reward: Literal["goal", "obstacle", "hunger", "weighted", "sparse"]
@@ -41,52 +41,39 @@ class _Env(Section):
         check(self.goal != "truth" or self.link == VIRTUAL, "goal", expected, self.goal)
 
 
-class _Reward(Section):
+class RewardSettings(Section):
     goal_reached: float
 
 
-class _Render(Section):
+class RenderSettings(Section):
     width_px: Pixels
     height_px: Pixels
     fps: Annotated[int, Meta(ge=1)]
 
 
-class _GymFile(Section):
-    """The tables of mission/gym/defaults.toml ([humaq], [companion], [sim]: handed on to the
-    loaders of the core, the companion and the simulator, which check them)."""
+class GymConfig(Section):
+    """The tables of mission/gym/defaults.toml, validated ([humaq], [companion] and [sim] are
+    checked by the loaders they are handed to)."""
 
-    env: _Env
-    reward: _Reward
-    render: _Render
+    env: EnvSettings
+    reward: RewardSettings
+    render: RenderSettings
     humaq: dict[str, Any]
     companion: dict[str, Any]
     sim: dict[str, Any]
 
     def __post_init__(self) -> None:
         only = f"no overrides over link {self.env.link!r} (the in-process simulator's only)"
-        check(not self.sim or self.env.link == VIRTUAL, "sim", only, self.sim)
-
-
-class GymConfig(_Env):
-    """One validated set of the environment's settings: [env], and the rest by name."""
-
-    sparse_goal_reward: float
-    render_width_px: int
-    render_height_px: int
-    render_fps: int
-    humaq: dict[str, Any]
-    companion: dict[str, Any]
-    sim: dict[str, Any]
-    source: str = "defaults"
+        check(not self.sim or self.in_process, "sim", only, self.sim)
 
     @property
     def in_process(self) -> bool:
-        return self.link == VIRTUAL
+        return self.env.link == VIRTUAL
 
     @property
     def goal_by_truth(self) -> bool:
         """Whether the goal is judged by ground truth ("auto" means: where there is one)."""
-        return self.goal == "truth" or (self.goal == "auto" and self.in_process)
+        return self.env.goal == "truth" or (self.env.goal == "auto" and self.in_process)
 
 
 def default_table() -> dict[str, Any]:
@@ -101,11 +88,6 @@ def load_gym_config(path: str | Path | None = None, **env: Any) -> GymConfig:
     if path is not None:
         layers.append((str(path), tomlconf.read(path, GymConfigError)))
     given = {k: v for k, v in env.items() if v is not None}
-    opened = {k: given.pop(k) for k in ("humaq", "companion", "sim") if k in given}
+    opened = {k: given.pop(k) for k in OPEN_TABLES if k in given}
     layers.append(("keyword arguments", {"env": given, **opened}))
-    f = tomlconf.build(_GymFile, layers, GymConfigError)
-    render = {f"render_{k}": v for k, v in msgspec.structs.asdict(f.render).items()}
-    handed = {"humaq": f.humaq, "companion": f.companion, "sim": f.sim}
-    source = "defaults" if path is None else str(path)
-    flat = {**msgspec.structs.asdict(f.env), **render, **handed}
-    return GymConfig(**flat, sparse_goal_reward=f.reward.goal_reached, source=source)
+    return tomlconf.build(GymConfig, layers, GymConfigError)

@@ -23,7 +23,7 @@ from companion.controller import HUNGER, INTERRUPTED, UPDATE_LIMIT, RunSummary
 from companion.humaq.config import HumaqConfig, load_humaq_config
 from companion.humaq.states import Percepts
 from companion.humaq.types import Observation
-from companion.link import Link, LinkError
+from companion.link import LinkError
 from mission.gym.bridge import CompanionRun, Decide, Ended, Learned
 from mission.gym.config import GymConfig, default_table, load_gym_config
 from mission.gym.spaces import ActionSet, SensorBounds, state_of, state_space
@@ -82,37 +82,30 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         `seed` is the seed of the first `reset()` that is given none, so `gymnasium.make`
         can fix a run of episodes once (Gymnasium's own way, `reset(seed=...)`, also works)."""
         self.settings: GymConfig = load_gym_config(
-            config,
-            mission=None if mission is None else str(mission),
-            link=link,
-            reward=reward,
-            observation=observation,
-            goal=goal,
-            shutdown_action=shutdown_action,
-            humaq=humaq,
-            companion=companion,
-            sim=sim,
-        )
-        if render_mode is not None and render_mode not in RENDER_MODES:
+            config, mission=None if mission is None else str(mission), link=link, reward=reward,
+            observation=observation, goal=goal, shutdown_action=shutdown_action, humaq=humaq,
+            companion=companion, sim=sim,
+        )  # fmt: skip
+        if render_mode not in (None, *RENDER_MODES):
             raise ValueError(
                 f"render_mode expected one of {RENDER_MODES} or None, got {render_mode!r}"
             )
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ValueError(f"seed expected a non-negative integer or None, got {seed!r}")
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": self.settings.render_fps}
-        self.mission: Mission = load_mission(self.settings.mission)
+        self.metadata = {**type(self).metadata, "render_fps": self.settings.render.fps}
+        self.mission: Mission = load_mission(self.settings.env.mission)
         self.humaq_config: HumaqConfig = load_humaq_config(self.settings.humaq or None)
         probe = self._companion_config(seed=0)  # checks the [companion] overrides now
-        self.actions = ActionSet(len(probe.motion.speed_rpm), self.settings.shutdown_action)
-        self.action_space = self.actions.space()
+        self.actions = ActionSet(len(probe.motion.speed_rpm), self.settings.env.shutdown_action)
+        self.action_space = spaces.Discrete(self.actions.n)
         self.bounds = SensorBounds.of(probe)
         sensors = self.bounds.box()
         self.observation_space: spaces.Space[Any] = (
             spaces.Dict({"sensors": sensors, "state": state_space(self.humaq_config)})
-            if self.settings.observation == "dict"
+            if self.settings.env.observation == "dict"
             else sensors
         )
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise ValueError(f"seed expected a non-negative integer or None, got {seed!r}")
         self._first_seed = seed
         self._run: CompanionRun | None = None
         self._sim: VirtualSitl | None = None
@@ -120,7 +113,7 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         self._percepts: Percepts | None = None
         self._done = True
         self._updates = 0
-        self._t0: float = 0.0
+        self._t0 = 0.0
         self._last_action: int | None = None
         self._last_reward = 0.0
         self.trajectory: list[tuple[float, float]] = []  # ground truth (x, y) per sweep
@@ -134,7 +127,7 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         """A new companion run. In process: a fresh simulated world whose seed is `seed`
         (drawn from `np_random` when None, so a seeded first reset fixes every later one).
         Over a connection string the vehicle stays where it is: a new run starts there."""
-        if seed is None and self._first_seed is not None:
+        if seed is None:
             seed = self._first_seed
         self._first_seed = None  # used once: later resets continue from np_random
         super().reset(seed=seed)
@@ -143,25 +136,19 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         self._end_run()
         sim_seed = seed if seed is not None else int(self.np_random.integers(SEED_LIMIT))
         self._run = self._start_run(sim_seed)
-        events = self._run.start()
-        decide = next((e for e in events if isinstance(e, Decide)), None)
+        decide = next((e for e in self._run.start() if isinstance(e, Decide)), None)
         if decide is None:
-            summary = self._run.summary
-            self._run = None
-            reason = summary.end_reason if summary else "no decision"
-            detail = summary.detail if summary else ""
+            summary, self._run = self._run.summary, None
+            why = f"{summary.end_reason} ({summary.detail})" if summary else "no decision ()"
             raise RoverEnvError(
-                f"the companion's run on {self.settings.link!r} ended before its first "
-                f"decision: {reason} ({detail})"
+                f"the companion's run on {self.settings.env.link!r} ended before its first "
+                f"decision: {why}"
             )
         self._obs, self._percepts = decide.obs, decide.percepts
-        self._done = False
-        self._updates = 0
-        self._t0 = decide.obs.sweep.time_s
+        self._done, self._updates, self._t0 = False, 0, decide.obs.sweep.time_s
         self._last_action, self._last_reward = None, 0.0
-        info = self._info(decide.obs, None, goal_reached=False)
         self.trajectory = []
-        self._track(info)
+        info = self._info(decide.obs, goal_reached=False, update_closed=False)
         return self._observation(decide.obs, decide.percepts), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -180,7 +167,14 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         shutdown = ended is not None and ended.summary.end_reason == HUNGER
         terminated = reached or shutdown
         truncated = not terminated and (ended is not None or self._at_limit(self._obs))
-        info = self._info(self._obs, learned, goal_reached=reached)
+        info = self._info(self._obs, goal_reached=reached, update_closed=learned is not None)
+        # all 0 when the run ended inside the update (time limit, link lost): nothing closed it
+        rewards = dict.fromkeys(("goal", "obstacle", "hunger", "weighted"), 0.0)
+        if learned is not None:
+            rewards = {k: float(v) for k, v in learned.record.info["raw_rewards"].items()}
+            rewards["weighted"] = float(learned.record.rewards["total"])
+        rewards["sparse"] = float(self.settings.reward.goal_reached if reached else 0.0)
+        info["rewards"] = rewards
         if terminated or truncated:
             self._done = True
             summary = self._end_run()
@@ -188,9 +182,8 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
             info["end_reason"] = self._end_reason(reached, shutdown, chosen, summary)
             # the paper's time to goal: vehicle time from taking control to the end of the run
             info["sim_time_s"] = float(summary.sim_time_s) if summary is not None else None
-        reward = self._reward(learned, reached)
+        reward = rewards[self.settings.env.reward]
         self._last_action, self._last_reward = act, reward
-        self._track(info)
         return self._observation(self._obs, self._percepts), reward, terminated, truncated, info
 
     def render(self) -> str | np.ndarray | None:
@@ -199,20 +192,14 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
             return None
         if self._obs is None:
             raise RoverEnvError("render() before reset(): nothing to show yet")
-        if self.render_mode == "ansi":
-            from mission.gym.render import text_frame
+        from mission.gym.render import text_frame, top_view
 
+        if self.render_mode == "ansi":
             return text_frame(self._obs, self._updates, self._last_action, self._last_reward,
                               self.actions, self.trajectory_distance())  # fmt: skip
-        from mission.gym.render import top_view
-
-        return top_view(
-            self.mission if self._sim is not None else None,
-            self.trajectory,
-            self._obs,
-            self.bounds.range_max_cm,
-            (self.settings.render_width_px, self.settings.render_height_px),
-        )
+        r = self.settings.render
+        return top_view(self.mission if self._sim is not None else None, self.trajectory,
+                        self._obs, self.bounds.range_max_cm, (r.width_px, r.height_px))  # fmt: skip
 
     def close(self) -> None:
         """End the companion's run (the vehicle left in HOLD) and release the link."""
@@ -236,42 +223,33 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         config = self._companion_config(seed)
         if self.settings.in_process:
             # the campaigns' own world: same simulator settings, time limit and clocks
-            world = virtual_vehicle(
-                self.mission, seed, self.settings.sim, self.mission.limits.max_time_s
-            )
+            limit = self.mission.limits.max_time_s
+            world = virtual_vehicle(self.mission, seed, self.settings.sim, limit)
             self._sim = sim = world.sim
-            return CompanionRun(
-                world.link,
-                config,
-                self.humaq_config,
-                goal_reached=(lambda: sim.truth().goal_reached)
-                if self.settings.goal_by_truth
-                else None,
-                **world.run_kwargs,
-            )
-        self._sim = None
-        opener = link_opener(config, self.settings.link)
+            by_truth = (lambda: sim.truth().goal_reached) if self.settings.goal_by_truth else None
+            return CompanionRun(world.link, config, self.humaq_config, goal_reached=by_truth,
+                                **world.run_kwargs)  # fmt: skip
+        self._sim, url = None, self.settings.env.link
+        opener = link_opener(config, url)
         try:
-            link: Link = opener()
+            link = opener()
         except LinkError as exc:
-            raise RoverEnvError(f"cannot open link {self.settings.link!r}: {exc}") from exc
-        return CompanionRun(
-            link, config, self.humaq_config, link_factory=opener, connect_url=self.settings.link
-        )
+            raise RoverEnvError(f"cannot open link {url!r}: {exc}") from exc
+        return CompanionRun(link, config, self.humaq_config, link_factory=opener, connect_url=url)
 
     def _end_run(self) -> RunSummary | None:
         run, self._run = self._run, None
         if run is None:
             return None
-        summary = run.abort()
-        self.last_summary = summary
-        return summary
+        self.last_summary = run.abort()
+        return self.last_summary
 
     def _at_limit(self, obs: Observation) -> bool:
-        if self._updates >= self.mission.limits.max_updates:
-            return True
-        # in process the companion's stop_requested ends the run at the limit itself
-        return obs.sweep.time_s - self._t0 >= self.mission.limits.max_time_s
+        # in process the companion's stop_requested ends the run at the time limit itself
+        limits = self.mission.limits
+        return self._updates >= limits.max_updates or (
+            obs.sweep.time_s - self._t0 >= limits.max_time_s
+        )
 
     def _end_reason(
         self, reached: bool, shutdown: bool, chosen: bool, summary: RunSummary | None
@@ -291,40 +269,23 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
 
     def _observation(self, obs: Observation, percepts: Percepts) -> Any:
         sensors = self.bounds.sensors(obs)
-        if self.settings.observation == "box":
+        if self.settings.env.observation == "box":
             return sensors
         return {"sensors": sensors, "state": state_of(percepts)}
 
-    def _reward(self, learned: Learned | None, reached: bool) -> float:
-        if learned is None:
-            return 0.0  # the run ended mid-update (time limit, link lost): nothing was closed
-        return self._rewards(learned, reached)[self.settings.reward]
-
-    def _rewards(self, learned: Learned | None, reached: bool) -> dict[str, float]:
-        if learned is None:
-            raw = {"goal": 0.0, "obstacle": 0.0, "hunger": 0.0}
-            total = 0.0
-        else:
-            raw = {k: float(v) for k, v in learned.record.info["raw_rewards"].items()}
-            total = float(learned.record.rewards["total"])
-        sparse = self.settings.sparse_goal_reward if reached else 0.0
-        return {**raw, "weighted": total, "sparse": float(sparse)}
-
-    def _info(
-        self, obs: Observation, learned: Learned | None, goal_reached: bool
-    ) -> dict[str, Any]:
+    def _info(self, obs: Observation, goal_reached: bool, update_closed: bool) -> dict[str, Any]:
+        """The step's info; in process also the ground truth (and the track grows by it)."""
         info: dict[str, Any] = {
             "observation": obs,  # the companion's own data: what campaign methods decide on
             "goal_reached": bool(goal_reached),
             # False when the run ended mid-update (time limit, link lost): nothing to learn
-            "update_closed": learned is not None,
+            "update_closed": update_closed,
             "updates": self._updates,
             "vehicle_time_s": float(obs.sweep.time_s),
             "battery_low": bool(obs.battery_low),
             "battery_critical": bool(obs.battery_critical),
+            **dict.fromkeys(TRUTH_KEYS),  # no ground truth over a real link
         }
-        if learned is not None or self._updates:
-            info["rewards"] = self._rewards(learned, goal_reached)
         if self._sim is not None:
             truth = self._sim.truth()
             info.update(
@@ -334,13 +295,8 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
                 x_m=float(truth.x),
                 y_m=float(truth.y),
             )
-        else:
-            info.update(dict.fromkeys(TRUTH_KEYS))  # no ground truth over a real link
-        return info
-
-    def _track(self, info: dict[str, Any]) -> None:
-        if info["x_m"] is not None:
             self.trajectory.append((info["x_m"], info["y_m"]))
+        return info
 
     @property
     def sim_clock_s(self) -> float | None:

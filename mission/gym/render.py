@@ -12,7 +12,6 @@ import numpy as np
 from companion.humaq.types import N_SECTORS, Observation
 from mission.gym.spaces import ActionSet
 from sitl.missions import Mission
-from sitl.world import Box, Circle, Wall
 
 DPI = 100  # figure size in pixels = inches x DPI
 
@@ -50,8 +49,8 @@ def top_view(
     a mission (a real link) only the sweep is drawn, around the origin."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Circle as CirclePatch
-    from matplotlib.patches import Polygon, Rectangle
+
+    from mission.replay.plots import draw_mission
 
     width, height = size_px
     fig = Figure(figsize=(width / DPI, height / DPI), dpi=DPI)
@@ -62,21 +61,8 @@ def top_view(
     # plotted with east (y) to the right and north (x) up, as on a map
     here = trajectory[-1] if trajectory else (0.0, 0.0)
     if mission is not None:
+        draw_mission(ax, mission)
         a = mission.arena
-        ax.add_patch(Rectangle((a.y_min, a.x_min), a.y_max - a.y_min, a.x_max - a.x_min,
-                               fill=False, color="0.3"))  # fmt: skip
-        for ob in mission.obstacles:
-            if isinstance(ob, Circle):
-                ax.add_patch(CirclePatch((ob.y, ob.x), ob.radius, color="0.45"))
-            elif isinstance(ob, Box):
-                ax.add_patch(Polygon([(y, x) for x, y in ob.corners()], color="0.45"))
-            elif isinstance(ob, Wall):
-                style = ":" if ob.transparent else "-"
-                ax.plot([ob.y1, ob.y2], [ob.x1, ob.x2], style, color="0.2", lw=2)
-        for lamp in mission.lamps:
-            ax.add_patch(CirclePatch((lamp.y, lamp.x), mission.goal.radius_m, fill=False,
-                                     color="orange", ls="--"))  # fmt: skip
-            ax.plot([lamp.y], [lamp.x], "o", color="gold", ms=10, mec="orange")
         ax.set_xlim(a.y_min - 0.2, a.y_max + 0.2)
         ax.set_ylim(a.x_min - 0.2, a.x_max + 0.2)
         if trajectory:

@@ -39,9 +39,6 @@ class ActionSet:
     def n(self) -> int:
         return self.stand_still + 1 + int(self.shutdown)
 
-    def space(self) -> spaces.Discrete:
-        return spaces.Discrete(self.n)
-
     def choice(self, action: int) -> Choice:
         """The controller's move for `action` (raises for an index outside the space)."""
         if not 0 <= action < self.n:
@@ -68,12 +65,8 @@ class ActionSet:
         return decision.sector * self.n_levels + decision.speed_level
 
     def describe(self, action: int) -> str:
-        if action == self.stand_still:
-            return "stand still"
-        if action > self.stand_still:
-            return "shut down"
-        sector, level = divmod(action, self.n_levels)
-        return f"sector {sector} level {level}"
+        c = self.choice(action)
+        return c.info.get("rule") or f"sector {c.sector} level {c.speed_level}"
 
 
 @dataclass(frozen=True)
@@ -89,26 +82,19 @@ class SensorBounds:
         s = config.sensors
         return cls(s.light.max_value, s.range.max_range_cm, s.battery.max_valid_v)
 
-    def low(self) -> np.ndarray:
-        return np.zeros(N_SENSORS, dtype=np.float64)
-
     def high(self) -> np.ndarray:
-        return np.array(
-            [self.light_max] * N_SECTORS
-            + [self.range_max_cm] * N_SECTORS
-            + [self.battery_max_v, HEADING_MAX_DEG],
-            dtype=np.float64,
-        )
+        limits = [self.light_max] * N_SECTORS + [self.range_max_cm] * N_SECTORS
+        return np.array([*limits, self.battery_max_v, HEADING_MAX_DEG], dtype=np.float64)
 
     def box(self) -> spaces.Box:
-        return spaces.Box(self.low(), self.high(), dtype=np.float64)
+        return spaces.Box(np.zeros(N_SENSORS), self.high(), dtype=np.float64)
 
     def sensors(self, obs: Observation) -> np.ndarray:
         """light, range per sector, battery (0 while unknown), heading: clipped to the Box."""
         s = obs.sweep
         battery = 0.0 if obs.battery_v is None else obs.battery_v
         values = np.array([*s.light, *s.range_cm, battery, s.heading_deg], dtype=np.float64)
-        return np.clip(values, self.low(), self.high())
+        return np.clip(values, 0.0, self.high())
 
 
 def state_space(config: HumaqConfig) -> spaces.MultiDiscrete:

@@ -35,12 +35,17 @@ def _run(module: str, *args: str) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
-def test_compare_example_trains_the_q_learner_beside_humaqs_sets(tmp_path):
+def _run_small(module: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    """The example with SMALL's settings, writing to tmp_path/out; it must succeed."""
     config = tmp_path / "small.toml"
     config.write_text(SMALL)
-    proc = _run("mission.gym.examples.compare", "--out", str(tmp_path / "out"),
-                "--config", str(config))  # fmt: skip
+    proc = _run(module, "--out", str(tmp_path / "out"), "--config", str(config))
     assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_compare_example_trains_the_q_learner_beside_humaqs_sets(tmp_path):
+    proc = _run_small("mission.gym.examples.compare", tmp_path)
     with (tmp_path / "out" / "updates.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert Counter(r["agent"] for r in rows) == {"tabular Q": 2, "humaq": 2, "phototaxis": 2}
@@ -66,11 +71,7 @@ def test_sb3_example_without_the_extra_says_how_to_get_it_and_exits_0(tmp_path):
     reason="needs the [rl] extra (stable-baselines3)",
 )
 def test_sb3_example_trains_and_plots_when_the_extra_is_installed(tmp_path):
-    config = tmp_path / "small.toml"
-    config.write_text(SMALL)
-    proc = _run("mission.gym.examples.sb3", "--out", str(tmp_path / "out"),
-                "--config", str(config))  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    _run_small("mission.gym.examples.sb3", tmp_path)
     assert (tmp_path / "out" / "updates.png").read_bytes()[:8] == PNG_MAGIC
 
 

@@ -6,6 +6,7 @@ python -m mission.gym.examples.sb3 --out out/gym-sb3   # Stable-Baselines3 (the 
 
 from __future__ import annotations
 
+import argparse
 import functools
 from pathlib import Path
 from typing import Any
@@ -27,3 +28,11 @@ def _schema() -> Any:
 def load_example_config(path: str | Path | None = None) -> dict[str, Any]:
     """compare.toml's defaults with an optional user file on top (unknown keys are errors)."""
     return tomlconf.to_table(tomlconf.load(_schema(), DEFAULTS, path, error=ExampleConfigError))
+
+
+def example_parser(doc: str) -> argparse.ArgumentParser:
+    """An example's command line: its docstring, --out DIR and --config FILE."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--out", type=Path, required=True, help="directory for updates.csv/.png")
+    ap.add_argument("--config", type=Path, help="TOML over mission/gym/examples/compare.toml")
+    return ap

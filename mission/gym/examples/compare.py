@@ -10,7 +10,6 @@ mean over trials) and prints the table. Settings: mission/gym/examples/compare.t
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from pathlib import Path
@@ -28,12 +27,12 @@ from mission.gym.agents import (
     campaign_sim_seed,
     play_episode,
 )
-from mission.gym.examples import load_example_config
+from mission.gym.examples import example_parser, load_example_config
 
 Q_LEARNER = "tabular Q"
 
 
-class TabularQ:
+class TabularQ(Agent):
     """Watkins Q-learning over the HuMAQ goal-seeking state and every action of the env."""
 
     def __init__(self, env: gymnasium.Env[Any, Any], settings: dict[str, Any], seed: int) -> None:
@@ -42,9 +41,6 @@ class TabularQ:
         self.alpha, self.gamma = float(settings["alpha"]), float(settings["gamma"])
         self.epsilon = float(settings["epsilon"])
         self.rng = np.random.default_rng(seed)
-
-    def begin_episode(self, index: int) -> None:
-        pass
 
     def act(self, observation: Any, info: dict[str, Any]) -> int:
         self.state = int(observation["state"][0])
@@ -61,9 +57,6 @@ class TabularQ:
         future = 0.0 if terminated else self.gamma * self.q[int(observation["state"][0])].max()
         q = self.q[self.state, self.action]
         self.q[self.state, self.action] = q + self.alpha * (reward + future - q)
-
-    def end_episode(self) -> None:
-        pass
 
 
 def make_env(settings: dict[str, Any], **extra: Any) -> gymnasium.Env[Any, Any]:
@@ -146,9 +139,7 @@ def write_outputs(results: dict[str, list[list[EpisodeResult]]], out: Path, miss
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--out", type=Path, required=True, help="directory for updates.csv/.png")
-    ap.add_argument("--config", type=Path, help="TOML over mission/gym/examples/compare.toml")
+    ap = example_parser(__doc__)
     ap.add_argument("--trials", type=int, help="override [compare] trials")
     ap.add_argument("--episodes", type=int, help="override [compare] episodes")
     args = ap.parse_args(argv)

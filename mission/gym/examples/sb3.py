@@ -11,16 +11,14 @@ DIR/updates.csv and DIR/updates.png. Without stable-baselines3 installed it says
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mission.gym.agents import MethodAgent
-from mission.gym.examples import load_example_config
+from mission.gym.agents import Agent, MethodAgent
+from mission.gym.examples import example_parser, load_example_config
 from mission.gym.examples.compare import make_env, play, write_outputs
 
 ALGORITHMS = ("dqn", "ppo")
@@ -31,33 +29,19 @@ MISSING = (
 )
 
 
-class SB3Agent:
+class SB3Agent(Agent):
     """A trained Stable-Baselines3 model as an `Agent` (greedy; it does not learn here)."""
 
     def __init__(self, model: Any) -> None:
         self.model = model
 
-    def begin_episode(self, index: int) -> None:
-        pass
-
     def act(self, observation: Any, info: dict[str, Any]) -> int:
         action, _ = self.model.predict(observation, deterministic=True)
         return int(np.asarray(action).item())
 
-    def observe(
-        self, reward: float, observation: Any, terminated: bool, truncated: bool,
-        info: dict[str, Any],
-    ) -> None:  # fmt: skip
-        pass
-
-    def end_episode(self) -> None:
-        pass
-
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--out", type=Path, required=True, help="directory for updates.csv/.png")
-    ap.add_argument("--config", type=Path, help="TOML over mission/gym/examples/compare.toml")
+    ap = example_parser(__doc__)
     ap.add_argument("--algorithm", choices=ALGORITHMS, help="override [sb3] algorithm")
     ap.add_argument("--timesteps", type=int, help="override [sb3] timesteps")
     args = ap.parse_args(argv)
