@@ -5,8 +5,7 @@ Three measurements, all printed (nothing asserted: machines are noisy):
 1. Over TCP against `python -m sitl` at the demo's speedup, exactly as `humaq demo` runs:
    decision latency (wall, from policy.decide to the first setpoint sent, p50/p99), sweep
    duration (vehicle time, p50/max), updates per wall hour.
-2. In process on the virtual clock (how campaigns run): simulated seconds per wall second,
-   split into the simulator's share and the companion's (per received message).
+2. In process on the virtual clock (how campaigns run): the same figures.
 3. The companion alone: one in-process run records the simulator's bytes (and sim time at
    every tick), then the companion runs again and again on those bytes with no simulator
    behind its VirtualLink (the same run, as long as the companion behaves the same). Its
@@ -90,26 +89,8 @@ def bench_tcp(mission: str, updates: int, speedup: float) -> None:
 
 def bench_virtual(mission: str, updates: int) -> None:
     cfg = make_config(mission, updates, virtual=True)
-    sim = VirtualSitl(mission, seed=1)
-    sim_wall = [0.0]
-    step = sim.sim.step  # the simulator's tick, however the virtual clock reaches it
-
-    def timed_step() -> None:
-        t = time.perf_counter()
-        step()
-        sim_wall[0] += time.perf_counter() - t
-
-    sim.sim.step = timed_step  # type: ignore[method-assign]
-    summary = run_mission(VirtualLink(sim.connect()), cfg, policy_for(cfg))
+    summary = run_mission(VirtualLink(VirtualSitl(mission, seed=1).connect()), cfg, policy_for(cfg))
     report(f"in process, virtual clock ({mission})", summary)
-    total = summary.wall_time_s
-    companion = total - sim_wall[0]
-    n = summary.link["received"]
-    print(f"   simulated s per wall s: {summary.vehicle_time_end_s / total:.0f} overall; "
-          f"companion alone {summary.vehicle_time_end_s / companion:.0f}, simulator alone "
-          f"{summary.vehicle_time_end_s / sim_wall[0]:.0f}")  # fmt: skip
-    print(f"   companion wall time per received message: {companion / n * 1e6:.1f} us "
-          f"({n / summary.vehicle_time_end_s:.0f} messages per simulated s)")  # fmt: skip
 
 
 class _Recording:

@@ -29,101 +29,65 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
-# message -> rate in Hz in the generated traffic (the companion's stream requests, the Lua
-# script's 20 Hz LIGHT, the companion's 4 Hz setpoint keep-alive and 1 Hz heartbeat)
-RATES_HZ = {
-    "HEARTBEAT": 1,
-    "SYS_STATUS": 1,
-    "BATTERY_STATUS": 1,
-    "SYSTEM_TIME": 1,
-    "ATTITUDE": 10,
-    "VFR_HUD": 4,
-    "GLOBAL_POSITION_INT": 10,
-    "LOCAL_POSITION_NED": 10,
-    "DISTANCE_SENSOR": 20,
-    "SERVO_OUTPUT_RAW": 10,
-    "NAMED_VALUE_FLOAT": 20,
-    "SET_ATTITUDE_TARGET": 4,
-    "COMMAND_LONG": 2,
-    "COMPANION_HEARTBEAT": 1,
-}
+# the companion's stream requests, the Lua script's 20 Hz LIGHT, the companion's 4 Hz setpoint
+# keep-alive, servo commands and 1 Hz heartbeat: name -> (Hz, sent by the companion, the
+# message at vehicle time t ms for the k-th record, head sector s)
+TRAFFIC = {
+    "HEARTBEAT": (1, False, lambda t, k, s: mav.MAVLink_heartbeat_message(10, 3, 129, 15, 4, 3)),
+    "SYS_STATUS": (1, False, lambda t, k, s: mav.MAVLink_sys_status_message(
+        0, 0, 0, 500, 8100 - k % 300, 120, 80, 0, 0, 0, 0, 0, 0)),
+    "BATTERY_STATUS": (1, False, lambda t, k, s: mav.MAVLink_battery_status_message(
+        0, 0, 3, 32767, [8100 - k % 300] + [65535] * 9, 120, -1, -1, 80)),
+    "SYSTEM_TIME": (1, False, lambda t, k, s: mav.MAVLink_system_time_message(
+        1_765_000_000_000_000 + t * 1000, t)),
+    "ATTITUDE": (10, False, lambda t, k, s: mav.MAVLink_attitude_message(
+        t, 0.01, -0.02, 0.5 + s * 0.78, 0.0, 0.0, 0.1)),
+    "VFR_HUD": (4, False, lambda t, k, s: mav.MAVLink_vfr_hud_message(0.4, 0.4, 45 * s, 20, 0, 0)),
+    "GLOBAL_POSITION_INT": (10, False, lambda t, k, s: mav.MAVLink_global_position_int_message(
+        t, -353632610 + k, 1491652300 + k, 584000, 0, 30, 20, 0, 4500 * s)),
+    "LOCAL_POSITION_NED": (10, False, lambda t, k, s: mav.MAVLink_local_position_ned_message(
+        t, k * 0.01, k * 0.005, 0.0, 0.3, 0.1, 0.0)),
+    "DISTANCE_SENSOR": (20, False, lambda t, k, s: mav.MAVLink_distance_sensor_message(
+        t, 3, 255, 40 + k % 215, 1, 0, 0, 0)),
+    "SERVO_OUTPUT_RAW": (10, False, lambda t, k, s: mav.MAVLink_servo_output_raw_message(
+        t * 1000, 0, 1500, 1500, 1500, 1500, 0, 0, 0, 0, 1000 + 125 * s)),
+    "NAMED_VALUE_FLOAT": (20, False, lambda t, k, s: mav.MAVLink_named_value_float_message(
+        t, b"LIGHT", 200.0 + (k * 37) % 800)),
+    "SET_ATTITUDE_TARGET": (4, True, lambda t, k, s: mav.MAVLink_set_attitude_target_message(
+        t, 1, 1, 7, [0.92, 0, 0, 0.38], 0, 0, 0, 0.25)),
+    "COMMAND_LONG": (2, True, lambda t, k, s: mav.MAVLink_command_long_message(
+        1, 1, 183, 0, 9, 1000 + 125 * s, 0, 0, 0, 0, 0)),
+    "COMPANION_HEARTBEAT": (1, True, lambda t, k, s: mav.MAVLink_heartbeat_message(
+        18, 8, 0, 0, 4, 3)),
+}  # fmt: skip
 TICK_S = 0.05  # generation step: the fastest rate above
 RUN_MISSION = "grassland"
 RUN_SEED = 1
 POSITION_IDS = frozenset(
-    {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
+    {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
 )
 UNREACHABLE_LIGHT = 5000.0  # above the 10-bit sensor's range: the run never ends at the goal
 
 
-def _message(name: str, t_ms: int, k: int) -> mavlink.MAVLink_message:
-    """One realistic message of type `name` at vehicle time t_ms (k varies the values)."""
-    sector = k % 8
-    if name == "HEARTBEAT":
-        return mavlink.MAVLink_heartbeat_message(10, 3, 129, 15, 4, 3)
-    if name == "COMPANION_HEARTBEAT":
-        return mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3)
-    if name == "SYS_STATUS":
-        return mavlink.MAVLink_sys_status_message(
-            0, 0, 0, 500, 8100 - k % 300, 120, 80, 0, 0, 0, 0, 0, 0
-        )
-    if name == "BATTERY_STATUS":
-        volts = [8100 - k % 300] + [65535] * 9
-        return mavlink.MAVLink_battery_status_message(0, 0, 3, 32767, volts, 120, -1, -1, 80)
-    if name == "SYSTEM_TIME":
-        return mavlink.MAVLink_system_time_message(1_765_000_000_000_000 + t_ms * 1000, t_ms)
-    if name == "ATTITUDE":
-        return mavlink.MAVLink_attitude_message(
-            t_ms, 0.01, -0.02, 0.5 + sector * 0.78, 0.0, 0.0, 0.1
-        )
-    if name == "VFR_HUD":
-        return mavlink.MAVLink_vfr_hud_message(0.4, 0.4, 45 * sector, 20, 0.0, 0.0)
-    if name == "GLOBAL_POSITION_INT":
-        return mavlink.MAVLink_global_position_int_message(
-            t_ms, -353632610 + k, 1491652300 + k, 584000, 0, 30, 20, 0, 4500 * sector
-        )
-    if name == "LOCAL_POSITION_NED":
-        return mavlink.MAVLink_local_position_ned_message(
-            t_ms, k * 0.01, k * 0.005, 0.0, 0.3, 0.1, 0.0
-        )
-    if name == "DISTANCE_SENSOR":
-        return mavlink.MAVLink_distance_sensor_message(t_ms, 3, 255, 40 + k % 215, 1, 0, 0, 0)
-    if name == "SERVO_OUTPUT_RAW":
-        return mavlink.MAVLink_servo_output_raw_message(
-            t_ms * 1000, 0, 1500, 1500, 1500, 1500, 0, 0, 0, 0, 1000 + 125 * sector
-        )
-    if name == "NAMED_VALUE_FLOAT":
-        return mavlink.MAVLink_named_value_float_message(t_ms, b"LIGHT", 200.0 + (k * 37) % 800)
-    if name == "SET_ATTITUDE_TARGET":
-        return mavlink.MAVLink_set_attitude_target_message(
-            t_ms, 1, 1, 7, [0.92, 0, 0, 0.38], 0, 0, 0, 0.25
-        )
-    if name == "COMMAND_LONG":
-        return mavlink.MAVLink_command_long_message(
-            1, 1, 183, 0, 9, 1000 + 125 * sector, 0, 0, 0, 0, 0
-        )
-    raise ValueError(f"no generator for {name!r}")
-
-
 def write_traffic(path: Path, n_messages: int) -> int:
     """Write a tlog of `n_messages` records of realistic traffic; returns its size in bytes."""
-    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    companion = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
-    outgoing = {"SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMPANION_HEARTBEAT"}
-    every = {name: max(1, round(1 / (hz * TICK_S))) for name, hz in RATES_HZ.items()}
+    vehicle = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    companion = mav.MAVLink(None, srcSystem=1, srcComponent=191)
+    every = {name: max(1, round(1 / (hz * TICK_S))) for name, (hz, _, _) in TRAFFIC.items()}
     chunks: list[bytes] = []
     wall_us = 1_765_000_000_000_000
     tick = 0
     while len(chunks) < n_messages:
         t_ms = int(tick * TICK_S * 1000)
-        for name, step in every.items():
-            if tick % step or len(chunks) >= n_messages:
+        for name, (_, outgoing, make) in TRAFFIC.items():
+            if tick % every[name] or len(chunks) >= n_messages:
                 continue
-            enc = companion if name in outgoing else vehicle
+            k = len(chunks)
             wall_us += 997
-            chunks.append(struct.pack(">Q", wall_us) + _message(name, t_ms, len(chunks)).pack(enc))
+            frame = make(t_ms, k, k % 8).pack(companion if outgoing else vehicle)
+            chunks.append(struct.pack(">Q", wall_us) + frame)
         tick += 1
     path.write_bytes(b"".join(chunks))
     return path.stat().st_size

@@ -22,7 +22,6 @@ import socket
 import subprocess
 import sys
 import time
-import timeit
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -45,13 +44,6 @@ SETPOINT_HZ = 4.0
 HEAD_STEP_S = 0.25  # one head sector every 0.25 s: a sweep every 2 s
 
 
-def pack_next(link: mav.MAVLink, msg: mav.MAVLink_message) -> bytes:
-    """`msg` framed with the link's next sequence number (`pack` alone does not advance it)."""
-    data = msg.pack(link)
-    link.seq = (link.seq + 1) & 0xFF
-    return data
-
-
 class ScriptedClient:
     """A companion-shaped traffic generator: heartbeat, streams, setpoints, head sweeps."""
 
@@ -59,30 +51,23 @@ class ScriptedClient:
         self.mav = mav.MAVLink(None, srcSystem=1, srcComponent=191)
         self.decode = decode
         self.received_bytes = 0
-        self.received_msgs = 0
-        self._next_hb = 0.0
-        self._next_sp = 0.0
-        self._next_head = 0.0
+        self._next_hb = self._next_sp = self._next_head = 0.0
         self._sector = 0
 
     def _pack(self, msg: mav.MAVLink_message) -> bytes:
-        return pack_next(self.mav, msg)
+        """`msg` framed with the next sequence number (`pack` alone does not advance it)."""
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
+
+    def _command(self, command: int, p1: float, p2: float) -> bytes:
+        return self._pack(mav.MAVLink_command_long_message(1, 1, command, 0, p1, p2, 0, 0, 0, 0, 0))
 
     def setup(self) -> list[bytes]:
         out = [self._pack(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3))]
-        for msgid, hz in STREAMS_HZ.items():
-            out.append(
-                self._pack(
-                    mav.MAVLink_command_long_message(
-                        1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, 1e6 / hz, 0, 0, 0, 0, 0
-                    )
-                )
-            )
-        for cmd, p1, p2 in ((176, 1, 15), (400, 1, 0)):  # GUIDED, arm
-            out.append(
-                self._pack(mav.MAVLink_command_long_message(1, 1, cmd, 0, p1, p2, 0, 0, 0, 0, 0))
-            )
-        return out
+        out += [self._command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz)
+                for msgid, hz in STREAMS_HZ.items()]  # fmt: skip
+        return [*out, self._command(176, 1, 15), self._command(400, 1, 0)]  # GUIDED, arm
 
     def due(self, now: float) -> list[bytes]:
         out = []
@@ -99,18 +84,13 @@ class ScriptedClient:
         if now >= self._next_head:
             self._next_head += HEAD_STEP_S
             self._sector = (self._sector + 1) % 8
-            pwm = 1000 + 125 * self._sector
-            out.append(
-                self._pack(mav.MAVLink_command_long_message(1, 1, 183, 0, 9, pwm, 0, 0, 0, 0, 0))
-            )
+            out.append(self._command(183, 9, 1000 + 125 * self._sector))  # DO_SET_SERVO
         return out
 
     def consume(self, data: bytes) -> None:
         self.received_bytes += len(data)
         if self.decode:
-            msgs = self.mav.parse_buffer(data)
-            if msgs:
-                self.received_msgs += len(msgs)
+            self.mav.parse_buffer(data)
 
 
 def bench_virtual(sim_seconds: float, decode: bool) -> tuple[float, float, int]:
@@ -132,19 +112,6 @@ def bench_virtual(sim_seconds: float, decode: bool) -> tuple[float, float, int]:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     ep.close()
     return sitl.time_s / wall, sitl.time_s / cpu, client.received_bytes
-
-
-def reference_costs() -> tuple[float, float]:
-    """pymavlink's own ATTITUDE encode / decode times (µs): the machine's speed right now, so
-    figures from runs on a loaded or a quiet machine can be compared."""
-    m = mav.MAVLink(None, 1, 1)
-    msg = mav.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
-    buf = msg.pack(m)
-    parser = mav.MAVLink(None)
-    n = 20000
-    enc = min(timeit.repeat(lambda: msg.pack(m), number=n, repeat=5)) / n
-    dec = min(timeit.repeat(lambda: parser.parse_buffer(buf), number=n, repeat=5)) / n
-    return enc * 1e6, dec * 1e6
 
 
 LISTEN = re.compile(r"humaq-sitl listening tcp:\S+:(\d+)")
@@ -207,10 +174,6 @@ def main() -> int:
     ap.add_argument("--skip-tcp", action="store_true")
     args = ap.parse_args()
 
-    enc_us, dec_us = reference_costs()
-    print(
-        f"machine reference: pymavlink encode {enc_us:.1f} us, decode {dec_us:.1f} us per message"
-    )
     for decode in (False, True):
         rate, cpu_rate, nbytes = bench_virtual(args.sim_seconds, decode=decode)
         what = "client decodes" if decode else "raw bytes read"

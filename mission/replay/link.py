@@ -78,17 +78,11 @@ class ReplayLink(Link):
             self.commands_sent += 1
 
     # nothing is on the other end: the captured message is the record
-    def _write(self, data: bytes) -> None:
-        pass
-
+    def _write(self, data: bytes) -> None: ...
+    def _wait(self, timeout_s: float) -> None: ...
+    def _close(self) -> None: ...
     def _read(self) -> bytes:
         return b""
-
-    def _wait(self, timeout_s: float) -> None:
-        pass
-
-    def _close(self) -> None:
-        pass
 
     def reopen(self) -> Link:
         """The controller's link_factory for a run that reconnected: this same link (one

@@ -76,32 +76,29 @@ def test_a_malformed_url_is_bad_input_not_a_missing_vehicle(tmp_path):
     assert "link URL 'bogus:xyz'" in proc.stderr and "expected tcp:HOST:PORT" in proc.stderr
 
 
-def test_an_unwritable_table_path_is_found_before_connecting(tcp_peer, tmp_path):
-    """Nothing is opened, so nothing can be armed: the peer never sees a client."""
-    peer = tcp_peer()
-    proc = humaq(
-        "companion", "--connect", peer.url, "--qtables", str(tmp_path / "nodir" / "sub" / "q.npz"),
-        "--run-dir", str(tmp_path / "run"),
-    )  # fmt: skip
+def _refused_before_connecting(peer, qtables: Path, run_dir: Path) -> subprocess.CompletedProcess:
+    """`humaq companion` ends with exit 2 and opens nothing, so nothing can be armed: the
+    peer never sees a client."""
+    proc = humaq("companion", "--connect", peer.url, "--qtables", str(qtables),
+                 "--run-dir", str(run_dir))  # fmt: skip
     assert proc.returncode == 2, proc.stderr
-    assert "nodir" in proc.stderr and "does not exist" in proc.stderr
     with pytest.raises(RuntimeError, match="no client connected"):
         peer.wait_client(timeout_s=0.5)
+    return proc
+
+
+def test_an_unwritable_table_path_is_found_before_connecting(tcp_peer, tmp_path):
+    qtables = tmp_path / "nodir" / "sub" / "q.npz"
+    proc = _refused_before_connecting(tcp_peer(), qtables, tmp_path / "run")
+    assert "nodir" in proc.stderr and "does not exist" in proc.stderr
     assert not (tmp_path / "run").exists()
 
 
 def test_a_run_directory_that_cannot_be_made_is_found_before_connecting(tcp_peer, tmp_path):
-    peer = tcp_peer()
     blocker = tmp_path / "file"
     blocker.write_text("a file where the run directory's parent should be\n")
-    proc = humaq(
-        "companion", "--connect", peer.url, "--qtables", str(tmp_path / "q.npz"),
-        "--run-dir", str(blocker / "run"),
-    )  # fmt: skip
-    assert proc.returncode == 2, proc.stderr
+    proc = _refused_before_connecting(tcp_peer(), tmp_path / "q.npz", blocker / "run")
     assert "run directory" in proc.stderr and "cannot create or write it" in proc.stderr
-    with pytest.raises(RuntimeError, match="no client connected"):
-        peer.wait_client(timeout_s=0.5)
 
 
 def test_a_damaged_carried_table_is_bad_input_with_the_way_back(tcp_peer, tmp_path):

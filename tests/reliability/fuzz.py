@@ -187,8 +187,6 @@ class FrameFuzzer:
 class FakeAutopilotStats:
     fuzz_frames: int = 0
     valid_frames: int = 0
-    batches: int = 0
-    acks: int = 0
 
 
 class FakeAutopilot:
@@ -263,11 +261,9 @@ class FakeAutopilot:
                             elif m.get_type() == "SET_ATTITUDE_TARGET":
                                 w, _x, _y, z = m.q
                                 yaw = 2.0 * math.atan2(z, w)  # turns at once: a fast rover
-                    self.stats.acks += len(acks)
                     t_ms += BATCH_MS
                     conn.sendall(self._frames(t_ms, yaw, acks, batch))
                     batch += 1
-                    self.stats.batches = batch
                     if self.stats.fuzz_frames >= self.n_fuzz:
                         self.done.set()
                     time.sleep(0.0005)

@@ -94,13 +94,11 @@ def implausible_heartbeat_frames() -> list[tuple[str, bytes]]:
     ]
 
 
-def _injected_run(workdir: Path, frames: list[bytes], seed: int) -> tuple[int, Any, Any, list]:
-    """A run with `frames` mixed into the autopilot's stream, one after every INJECT_EVERY
-    of its frames until the companion leaves control: (injected, summary, result, lights)."""
-    workdir.mkdir(parents=True, exist_ok=True)
-    cfg = write_config(workdir / "companion.toml", companion_tables())
-    sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
-    proxy = Proxy(sim.port)
+def _injecting_proxy(port: int, frames: list[bytes]) -> Proxy:
+    """A proxy that puts `frames` in turn on the link, one after every INJECT_EVERY frames
+    from the autopilot, until the companion leaves control (HOLD): by then every packet
+    injected was read."""
+    proxy = Proxy(port)
     state = {"n": 0, "stop": False}
 
     def on_vehicle(p: Proxy, _m: Any) -> None:
@@ -109,11 +107,21 @@ def _injected_run(workdir: Path, frames: list[bytes], seed: int) -> tuple[int, A
             p.inject(frames[(state["n"] // INJECT_EVERY) % len(frames)])
 
     def on_client(_p: Proxy, m: Any) -> None:
-        # the companion leaves control (HOLD): every packet injected so far was read by then
         if m.get_type() == "COMMAND_LONG" and m.command == DO_SET_MODE and m.param2 == HOLD:
             state["stop"] = True
 
     proxy.on_vehicle_msg, proxy.on_client_msg = on_vehicle, on_client
+    return proxy
+
+
+def _injected_run(workdir: Path, frames: list[bytes], seed: int, counter: tuple[str, str],
+                  what: str) -> IntruderRun:  # fmt: skip
+    """A run with `frames` mixed into the autopilot's stream; `counter` names the summary
+    entry that must count every one of them as refused (e.g. ("link", "foreign_ignored"))."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    cfg = write_config(workdir / "companion.toml", companion_tables())
+    sim = WatchedSim("indoor", speedup=PROXY_SPEEDUP, seed=seed)
+    proxy = _injecting_proxy(sim.port, frames)
     comp = Companion(proxy.url, workdir, *companion_args(workdir, cfg, "run"))
     try:
         result = comp.finish(RUN_WALL_LIMIT_S)
@@ -126,24 +134,26 @@ def _injected_run(workdir: Path, frames: list[bytes], seed: int) -> tuple[int, A
         for line in (workdir / "run" / "updates.jsonl").read_text().splitlines()
         for x in json.loads(line)["sweep"]["light"]
     ]
-    return proxy.injected, result.summary, result, lights
-
-
-def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
-    """A run with other systems' packets mixed into the autopilot's stream."""
-    injected, s, result, lights = _injected_run(workdir, [f for _, f in intruder_frames()], seed)
+    s = result.summary
     run = IntruderRun(
-        injected=injected,
-        ignored=int(s.get("link", {}).get("foreign_ignored", -1)),
+        injected=proxy.injected,
+        ignored=int(s.get(counter[0], {}).get(counter[1], -1)),
         end_reason=s.get("end_reason"),
         returncode=result.returncode,
         max_light=max(lights, default=math.nan),
         updates=int(s.get("updates", 0)),
     )
     if run.end_reason != "update_limit" or run.returncode != 0:
-        run.problems.append(f"run ended {run.end_reason} ({s.get('detail')}): an intruder got in")
+        run.problems.append(f"run ended {run.end_reason} ({s.get('detail')}): {what} got in")
     if run.ignored != run.injected:
-        run.problems.append(f"{run.injected} intruder packets, {run.ignored} counted as ignored")
+        run.problems.append(f"{run.injected} {what}s injected, {run.ignored} refused")
+    return run
+
+
+def intruders(workdir: Path, seed: int = 4) -> IntruderRun:
+    """A run with other systems' packets mixed into the autopilot's stream."""
+    frames = [f for _, f in intruder_frames()]
+    run = _injected_run(workdir, frames, seed, ("link", "foreign_ignored"), "intruder packet")
     if not run.max_light < 1000:
         run.problems.append(f"an intruder's light reading reached the sweep ({run.max_light})")
     return run
@@ -153,20 +163,7 @@ def implausible_heartbeats(workdir: Path, seed: int = 4) -> IntruderRun:
     """A run with implausible HEARTBEATs of the autopilot's own ids in its stream: refused
     and counted (summary rejected.heartbeat), never obeyed."""
     frames = [f for _, f in implausible_heartbeat_frames()]
-    injected, s, result, lights = _injected_run(workdir, frames, seed)
-    run = IntruderRun(
-        injected=injected,
-        ignored=int(s.get("rejected", {}).get("heartbeat", -1)),
-        end_reason=s.get("end_reason"),
-        returncode=result.returncode,
-        max_light=max(lights, default=math.nan),
-        updates=int(s.get("updates", 0)),
-    )
-    if run.end_reason != "update_limit" or run.returncode != 0:
-        run.problems.append(f"run ended {run.end_reason} ({s.get('detail')}): a heartbeat got in")
-    if run.ignored != run.injected:
-        run.problems.append(f"{run.injected} heartbeats injected, {run.ignored} refused")
-    return run
+    return _injected_run(workdir, frames, seed, ("rejected", "heartbeat"), "heartbeat")
 
 
 # -- MAVLink2 signing ---------------------------------------------------------------------
@@ -239,19 +236,7 @@ def signing(workdir: Path, seed: int = 5) -> SigningResult:
         if truth is None or truth.mode != "MANUAL" or truth.armed:
             problems.append(f"a wrong key changed the vehicle: {truth}")
         # 1: the right key, with spoofed autopilot packets on the link
-        proxy = Proxy(sim.port)
-        state = {"n": 0, "stop": False}
-
-        def on_vehicle(p: Proxy, _m: Any) -> None:
-            state["n"] += 1
-            if not state["stop"] and state["n"] % INJECT_EVERY == 0:
-                p.inject(spoofs[(state["n"] // INJECT_EVERY) % 2])
-
-        def on_client(_p: Proxy, m: Any) -> None:
-            if m.get_type() == "COMMAND_LONG" and m.command == DO_SET_MODE and m.param2 == HOLD:
-                state["stop"] = True
-
-        proxy.on_vehicle_msg, proxy.on_client_msg = on_vehicle, on_client
+        proxy = _injecting_proxy(sim.port, spoofs)
         tables = companion_tables(
             link={"signing": {"key_env": "HUMAQ_TEST_KEY", "reject_unsigned": True}}
         )
