@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from companion.cli import EXIT_CODES_HELP, HelpFormatter
+from companion.cli import command_parser
 from companion.cli import run as companion_cli
 from companion.cli.console import add_output_arguments, setup_logging
 from companion.config import ConfigError, load_config, with_overrides
@@ -86,12 +86,7 @@ class SitlProcess:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="humaq demo",
-        description="Simulator + companion on an embedded mission over local TCP.",
-        epilog=EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
-    )
+    p = command_parser("humaq demo", "Simulator + companion on an embedded mission over local TCP.")
     p.add_argument("--mission", default=DEFAULT_MISSION, help="embedded name or TOML file")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulator and companion")

@@ -9,7 +9,6 @@ message without it (a command the companion sent) takes the last vehicle time se
 from __future__ import annotations
 
 import math
-from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,7 +20,7 @@ from companion.config import CompanionConfig
 from companion.sensors import Rangefinder
 from mission.replay.tlog import TlogRecord
 
-UINT16_MAX = 65535  # SYS_STATUS voltage / GLOBAL_POSITION_INT hdg unknown
+UINT16_MAX = 65535  # SYS_STATUS voltage unknown
 MODE_NAMES = mavutil.mode_mapping_bynumber(mavlink.MAV_TYPE_GROUND_ROVER)
 SETPOINTS = ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
 
@@ -46,15 +45,12 @@ class Telemetry:
     other_sources: int = 0
     positions: list[tuple[float, float, float]] = field(default_factory=list)  # t, x N, y E
     positions_source: str = ""  # LOCAL_POSITION_NED (world frame) or GLOBAL_POSITION_INT
-    headings: list[tuple[float, float]] = field(default_factory=list)
     modes: list[tuple[float, str, bool]] = field(default_factory=list)  # changes: t, mode, armed
     battery_v: list[tuple[float, float]] = field(default_factory=list)
     light: list[tuple[float, float]] = field(default_factory=list)
     range_cm: list[tuple[float, float]] = field(default_factory=list)
     servo_commands: list[tuple[float, int]] = field(default_factory=list)  # t, pwm
     setpoints: list[tuple[float, str]] = field(default_factory=list)  # t, message type
-    acks: Counter[tuple[int, int]] = field(default_factory=Counter)  # (command, result)
-    statustext: list[tuple[float, str]] = field(default_factory=list)
     sweeps: list[PassiveSweep] = field(default_factory=list)
     first_time_s: float | None = None
     last_time_s: float | None = None
@@ -105,8 +101,6 @@ class TelemetryBuilder:
             "GLOBAL_POSITION_INT": self._global_position,
             "HEARTBEAT": self._heartbeat,
             "SYS_STATUS": self._sys_status,
-            "COMMAND_ACK": lambda m: self.tel.acks.update([(m.command, m.result)]),
-            "STATUSTEXT": lambda m: self.tel.statustext.append((self._t, _text(m.text))),
         }
 
     def feed(
@@ -210,8 +204,6 @@ class TelemetryBuilder:
 
     def _global_position(self, msg: Any) -> None:
         tel = self.tel
-        if msg.hdg != UINT16_MAX:
-            tel.headings.append((self._t, msg.hdg / 100.0))
         if tel.positions_source != "LOCAL_POSITION_NED" and (msg.lat or msg.lon):
             lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
             self._origin = self._origin or (lat, lon)
