@@ -40,59 +40,72 @@ TARGET_STEPS_PER_S = 80.0  # the issue's figure, per core
 Figure = tuple[int, float, float, float]  # (steps, simulated s, wall s, CPU s of this process)
 
 
+def _timed(run: Callable[[], tuple[int, float]]) -> Figure:
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    steps, sim_s = run()
+    return steps, sim_s, time.perf_counter() - wall0, time.process_time() - cpu0
+
+
 def env_random(mission_name: str, steps: int, seed: int) -> Figure:
     """Random actions until `steps` steps; the simulator's clock summed over episodes."""
     env = gymnasium.make(mission.gym.MAKE_ID, mission=mission_name)
     env.action_space.seed(seed)
-    done, sim_s, episode = 0, 0.0, 0
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    env.reset(seed=seed)
-    while done < steps:
-        *_, terminated, truncated, _ = env.step(env.action_space.sample())
-        done += 1
-        if terminated or truncated or done == steps:
-            sim_s += env.unwrapped.sim_clock_s
-            episode += 1
-            if done < steps:
-                env.reset()
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    env.close()
-    return done, sim_s, wall, cpu
+
+    def run() -> tuple[int, float]:
+        done, sim_s = 0, 0.0
+        env.reset(seed=seed)
+        while done < steps:
+            *_, terminated, truncated, _ = env.step(env.action_space.sample())
+            done += 1
+            if terminated or truncated or done == steps:
+                sim_s += env.unwrapped.sim_clock_s
+                if done < steps:
+                    env.reset()
+        return done, sim_s
+
+    try:
+        return _timed(run)
+    finally:
+        env.close()
 
 
 def env_humaq(mission_name: str, steps: int, seed: int) -> Figure:
     env = gymnasium.make(mission.gym.MAKE_ID, mission=mission_name, goal="light")
     agent = MethodAgent.for_env(env, "humaq", campaign_seed=seed)
-    done, sim_s, s = 0, 0.0, 0
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    while done < steps:
-        result = play_episode(env, agent, campaign_sim_seed(seed, 0, s), s)
-        done += result.updates
-        sim_s += env.unwrapped.last_summary.vehicle_time_end_s
-        s += 1
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    env.close()
-    return done, sim_s, wall, cpu
+
+    def run() -> tuple[int, float]:
+        done, sim_s, s = 0, 0.0, 0
+        while done < steps:
+            done += play_episode(env, agent, campaign_sim_seed(seed, 0, s), s).updates
+            sim_s += env.unwrapped.last_summary.vehicle_time_end_s
+            s += 1
+        return done, sim_s
+
+    try:
+        return _timed(run)
+    finally:
+        env.close()
 
 
 def campaign(mission_name: str, steps: int, seed: int) -> Figure:
-    settings = method_settings("humaq")
-    policy = build_policy("humaq", settings, seed)
-    done, sim_s, s = 0, 0.0, 0
+    policy = build_policy("humaq", method_settings("humaq"), seed)
     with tempfile.TemporaryDirectory() as out:
-        wall0, cpu0 = time.perf_counter(), time.process_time()
-        while done < steps:
-            result = run_once(
-                mission=mission_name, method="humaq", policy=policy, run_index=s,
-                sim_seed=campaign_sim_seed(seed, 0, s), policy_seed=seed,
-                run_dir=Path(out) / f"set-{s}",
-            )  # fmt: skip
-            done += result.updates
-            run = json.loads((Path(result.run_dir) / "run.json").read_text())
-            sim_s += run["summary"]["vehicle_time_end_s"]
-            s += 1
-        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    return done, sim_s, wall, cpu
+
+        def run() -> tuple[int, float]:
+            done, sim_s, s = 0, 0.0, 0
+            while done < steps:
+                result = run_once(
+                    mission=mission_name, method="humaq", policy=policy, run_index=s,
+                    sim_seed=campaign_sim_seed(seed, 0, s), policy_seed=seed,
+                    run_dir=Path(out) / f"set-{s}",
+                )  # fmt: skip
+                done += result.updates
+                run = json.loads((Path(result.run_dir) / "run.json").read_text())
+                sim_s += run["summary"]["vehicle_time_end_s"]
+                s += 1
+            return done, sim_s
+
+        return _timed(run)
 
 
 CASES: dict[str, Callable[[str, int, int], Figure]] = {
@@ -119,13 +132,13 @@ def main() -> None:
             print(f"  round {r + 1} {name:26s} {steps:5d} steps {wall:6.2f} s wall "
                   f"{cpu:6.2f} s CPU: {steps / wall:6.1f} steps/s, "
                   f"{sim_s / wall:6.1f} sim-s/wall-s, {steps / cpu:6.1f} steps/CPU-s")  # fmt: skip
+    medians = {name: [statistics.median(f[i] for f in figures) for i in range(3)]
+               for name, figures in rows.items()}  # fmt: skip
     print(f"\nmedians over {args.rounds} rounds ({args.mission}):")
     print(f"  {'case':26s} {'steps/s':>9s} {'sim-s/wall-s':>13s} {'steps/CPU-s':>12s}")
-    for name, figures in rows.items():
-        sps, sim, cps = (statistics.median(f[i] for f in figures) for i in range(3))
+    for name, (sps, sim, cps) in medians.items():
         print(f"  {name:26s} {sps:9.1f} {sim:13.1f} {cps:12.1f}")
-    wall_sps = statistics.median(f[0] for f in rows["env, random agent"])
-    cpu_sps = statistics.median(f[2] for f in rows["env, random agent"])
+    wall_sps, _, cpu_sps = medians["env, random agent"]
     for what, value in (("wall second", wall_sps), ("CPU second (one core busy)", cpu_sps)):
         verdict = "met" if value >= TARGET_STEPS_PER_S else "NOT met"
         print(f"target >= {TARGET_STEPS_PER_S:g} env steps per {what}: {verdict} ({value:.1f})")

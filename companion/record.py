@@ -182,9 +182,8 @@ class RunRecord:
         self._write_run_json()
 
     def close(self, summary: dict[str, Any]) -> None:
-        self.run_json["end_wall_time"] = time.time()
-        self.run_json["end_reason"] = summary.get("end_reason")
-        self.run_json["summary"] = summary
+        end = {"end_wall_time": time.time(), "end_reason": summary.get("end_reason")}
+        self.run_json.update(end, summary=summary)
         self._write_run_json()
         self._updates.close()
         self.tlog.close()

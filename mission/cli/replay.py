@@ -180,13 +180,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run_json(source: Path) -> dict[str, Any]:
-    path = source / "run.json"
-    if source.is_dir() and path.is_file():
-        try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError:
-            return {}
-    return {}
+    try:
+        return json.loads((source / "run.json").read_text())
+    except (OSError, json.JSONDecodeError):  # a bare tlog, or no readable run.json
+        return {}
 
 
 if __name__ == "__main__":

@@ -85,25 +85,20 @@ class MethodAgent:
         self.settings = method_settings(method, settings)
         self.carry_over = bool(self.settings.get("carry_over", True))
         self.policy: Policy = self._build(0)
-        self._episode = -1
 
     @classmethod
     def for_env(cls, env: gymnasium.Env[Any, Any], method: str, **kw: Any) -> MethodAgent:
         """An agent for `env` (a HumaqRover-v0, wrapped or not)."""
         return cls(method, env.unwrapped.actions, **kw)  # type: ignore[attr-defined]
 
-    def policy_seed(self, set_index: int) -> int:
-        return derived_seed(
-            self.campaign_seed, self.trial, 0 if self.carry_over else set_index, POLICY_STREAM
-        )
-
     def _build(self, set_index: int) -> Policy:
-        return build_policy(self.method, self.settings, self.policy_seed(set_index))
+        seed_set = 0 if self.carry_over else set_index
+        seed = derived_seed(self.campaign_seed, self.trial, seed_set, POLICY_STREAM)
+        return build_policy(self.method, self.settings, seed)
 
     def begin_episode(self, index: int) -> None:
         if index > 0 and not self.carry_over:
             self.policy = self._build(index)
-        self._episode = index
         self.policy.begin_run(index)
 
     def act(self, observation: Any, info: dict[str, Any]) -> int:

@@ -59,8 +59,6 @@ VERIFY_NEEDS = (
     "qtables_initial.npz and qtables_final.npz), or --config FILE [--qtables FILE] with this tlog"
 )
 
-__all__ = ["ReplayError", "ReplayResult", "replay_path"]
-
 
 @dataclass
 class ReplayResult:
