@@ -40,72 +40,56 @@ TARGET_STEPS_PER_S = 80.0  # the issue's figure, per core
 Figure = tuple[int, float, float, float]  # (steps, simulated s, wall s, CPU s of this process)
 
 
-def _timed(run: Callable[[], tuple[int, float]]) -> Figure:
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    steps, sim_s = run()
-    return steps, sim_s, time.perf_counter() - wall0, time.process_time() - cpu0
-
-
 def env_random(mission_name: str, steps: int, seed: int) -> Figure:
     """Random actions until `steps` steps; the simulator's clock summed over episodes."""
     env = gymnasium.make(mission.gym.MAKE_ID, mission=mission_name)
     env.action_space.seed(seed)
-
-    def run() -> tuple[int, float]:
-        done, sim_s = 0, 0.0
-        env.reset(seed=seed)
-        while done < steps:
-            *_, terminated, truncated, _ = env.step(env.action_space.sample())
-            done += 1
-            if terminated or truncated or done == steps:
-                sim_s += env.unwrapped.sim_clock_s
-                if done < steps:
-                    env.reset()
-        return done, sim_s
-
-    try:
-        return _timed(run)
-    finally:
-        env.close()
+    done, sim_s = 0, 0.0
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    env.reset(seed=seed)
+    while done < steps:
+        *_, terminated, truncated, _ = env.step(env.action_space.sample())
+        done += 1
+        if terminated or truncated or done == steps:
+            sim_s += env.unwrapped.sim_clock_s
+            if done < steps:
+                env.reset()
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    env.close()
+    return done, sim_s, wall, cpu
 
 
 def env_humaq(mission_name: str, steps: int, seed: int) -> Figure:
     env = gymnasium.make(mission.gym.MAKE_ID, mission=mission_name, goal="light")
     agent = MethodAgent.for_env(env, "humaq", campaign_seed=seed)
-
-    def run() -> tuple[int, float]:
-        done, sim_s, s = 0, 0.0, 0
-        while done < steps:
-            done += play_episode(env, agent, campaign_sim_seed(seed, 0, s), s).updates
-            sim_s += env.unwrapped.last_summary.vehicle_time_end_s
-            s += 1
-        return done, sim_s
-
-    try:
-        return _timed(run)
-    finally:
-        env.close()
+    done, sim_s, s = 0, 0.0, 0
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    while done < steps:
+        done += play_episode(env, agent, campaign_sim_seed(seed, 0, s), s).updates
+        sim_s += env.unwrapped.last_summary.vehicle_time_end_s
+        s += 1
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    env.close()
+    return done, sim_s, wall, cpu
 
 
 def campaign(mission_name: str, steps: int, seed: int) -> Figure:
     policy = build_policy("humaq", method_settings("humaq"), seed)
+    done, sim_s, s = 0, 0.0, 0
     with tempfile.TemporaryDirectory() as out:
-
-        def run() -> tuple[int, float]:
-            done, sim_s, s = 0, 0.0, 0
-            while done < steps:
-                result = run_once(
-                    mission=mission_name, method="humaq", policy=policy, run_index=s,
-                    sim_seed=campaign_sim_seed(seed, 0, s), policy_seed=seed,
-                    run_dir=Path(out) / f"set-{s}",
-                )  # fmt: skip
-                done += result.updates
-                run = json.loads((Path(result.run_dir) / "run.json").read_text())
-                sim_s += run["summary"]["vehicle_time_end_s"]
-                s += 1
-            return done, sim_s
-
-        return _timed(run)
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        while done < steps:
+            result = run_once(
+                mission=mission_name, method="humaq", policy=policy, run_index=s,
+                sim_seed=campaign_sim_seed(seed, 0, s), policy_seed=seed,
+                run_dir=Path(out) / f"set-{s}",
+            )  # fmt: skip
+            done += result.updates
+            run = json.loads((Path(result.run_dir) / "run.json").read_text())
+            sim_s += run["summary"]["vehicle_time_end_s"]
+            s += 1
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    return done, sim_s, wall, cpu
 
 
 CASES: dict[str, Callable[[str, int, int], Figure]] = {
