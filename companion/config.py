@@ -205,11 +205,6 @@ class CompanionConfig(CompanionTables):
 DEFAULTS = ("companion", "defaults.toml")
 
 
-def default_table() -> dict[str, Any]:
-    """The embedded defaults as a plain TOML table."""
-    return tomlconf.packaged(*DEFAULTS)
-
-
 def load_config(
     path: str | Path | None = None, overrides: dict[str, Any] | None = None
 ) -> CompanionConfig:

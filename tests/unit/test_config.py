@@ -7,7 +7,7 @@ import tomllib
 import pytest
 
 import tomlconf
-from companion.config import ConfigError, default_table, load_config, to_table, with_overrides
+from companion.config import DEFAULTS, ConfigError, load_config, to_table, with_overrides
 
 
 def test_defaults_match_the_shared_vehicle_table():
@@ -94,4 +94,4 @@ def test_overrides_and_round_trip_through_toml():
     table = to_table(cfg)
     assert tomllib.loads(tomlconf.dumps(table)) == table
     assert load_config(overrides=table) == cfg
-    assert default_table()["goal"]["light_threshold"] != 700.0
+    assert tomlconf.packaged(*DEFAULTS)["goal"]["light_threshold"] != 700.0
