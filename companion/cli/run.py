@@ -57,6 +57,7 @@ from companion.record import RunPathError, check_run_dir, check_table_path
 
 log = logging.getLogger(__name__)
 
+# a run's end reason -> the exit code (any other end is abnormal: EXIT_FAILED)
 EXIT_OF_END = {GOAL: EXIT_OK, UPDATE_LIMIT: EXIT_OK, HUNGER: EXIT_OK, INTERRUPTED: EXIT_INTERRUPTED,
                PREFLIGHT: EXIT_NO_VEHICLE, CONNECT_FAILED: EXIT_NO_VEHICLE}  # fmt: skip
 

@@ -23,6 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.cli.run import identity_of
 from companion.config import load_config
 from companion.controller import RunSummary, run_mission
 from companion.link import Identity
@@ -140,13 +141,8 @@ def replay_path(
     inputs = resolve_inputs(source, config_path=config, qtables_path=qtables)
     if verify and inputs.config is None:
         raise ReplayError(f"{source}: {VERIFY_NEEDS}")
-    cfg = inputs.config
-    if cfg is None:
-        r = settings.reader
-        ident = Identity(r.companion_sysid, r.companion_compid)
-    else:
-        i = cfg.identity
-        ident = Identity(i.sysid, i.compid, i.autopilot_sysid, i.autopilot_compid)
+    cfg, r = inputs.config, settings.reader
+    ident = Identity(r.companion_sysid, r.companion_compid) if cfg is None else identity_of(cfg)
     # a campaign baseline's run names its policy (run.json "policy.kind"): not HuMAQ, which
     # is the only policy replay can rebuild
     recorded_policy = dict(inputs.run_json.get("policy") or {})
