@@ -81,6 +81,8 @@ def compare_commands(
             out.append(Mismatch("command", upd(i), f"command #{i + 1} type", rtype, ptype))
             continue
         fr, fp = rec.to_dict(), rep.to_dict()
+        if fr == fp:
+            continue  # every field equal: nothing to look at
         for name, value in fr.items():
             if not _close(value, fp.get(name), tolerance):
                 where = f"command #{i + 1} {rtype}.{name}"
