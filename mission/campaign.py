@@ -24,16 +24,13 @@ from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from multiprocessing import get_context
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 import tomlconf
 from mission.runner import RunResult, read_results, write_results
-
-if TYPE_CHECKING:
-    from mission.metrics import Cell
 
 SIM_STREAM, POLICY_STREAM = 0, 1  # SeedSequence streams of one (trial, set)
 RESULTS_FILE = "results.jsonl"
@@ -124,11 +121,10 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
             trial=spec.trial,
             settings=spec.runner_settings,
         )
-        changes = {
+        q = {
             agent: q_change(before, now, spec.q_change_tolerance)
             for agent, (before, now) in q_pairs(policy).items()
         }
-        q = {agent: (c.increased, c.decreased) for agent, c in changes.items()}
         results.append(replace(result, q_changes=q, hunger_low_q=_hunger_low_values(policy)))
     return results
 
@@ -370,100 +366,3 @@ def load_campaign_results(out_dir: Path) -> list[RunResult]:
             f"{out_dir}: no {RESULTS_FILE} or finished trials under <mission>/<method>/ (run first)"
         )
     return results
-
-
-def summary_json(
-    results: Sequence[RunResult],
-    settings: dict[str, Any],
-    pairs: Sequence[tuple[str, str]] | None = None,
-    report: Path | None = None,
-    reference: str = "humaq",
-) -> dict[str, Any]:
-    """The CLI's --json object, one entry per mission × method and no field repeated:
-
-    {"confidence": 0.95, "reference": "humaq", "report": PATH,
-     "missions": {MISSION: {"methods": {METHOD: {per-set lists, see _method_json}}}},
-     "paired": [{"mission", "reference", "method", "set", "n_pairs", "diff_mean",
-                 "diff_ci_low", "diff_ci_high", "wilcoxon_p", "note", "pairs_dropped"}, ...]}
-
-    `pairs` picks and orders the (mission, method) entries (default: all, as found); the paired
-    list compares `reference` with every other picked method of the same mission. Updates are
-    effective (unreached runs at the update limit); NaN becomes null."""
-    from mission.metrics import paired_comparisons, set_name, summarize
-
-    camp = settings["campaign"]
-    confidence = float(camp["confidence"])
-    if pairs is None:
-        pairs = list(dict.fromkeys((r.mission, r.method) for r in results))
-    picked = set(pairs)
-    chosen = [r for r in results if (r.mission, r.method) in picked]
-    cells = {
-        (c.mission, c.method): c
-        for c in summarize(
-            chosen, confidence, int(camp["bootstrap_resamples"]), int(camp["bootstrap_seed"])
-        )
-    }
-    missions: dict[str, Any] = {}
-    for mission, method in pairs:
-        cell = cells.get((mission, method))
-        if cell is not None:
-            entry = missions.setdefault(mission, {"methods": {}})
-            entry["methods"][method] = _method_json(cell)
-    paired = [
-        {
-            "mission": d.mission,
-            "reference": d.reference,
-            "method": d.method,
-            "set": set_name(d.set_index),
-            "n_pairs": d.n,
-            "diff_mean": _none_if_nan(d.mean),
-            "diff_ci_low": _none_if_nan(d.low),
-            "diff_ci_high": _none_if_nan(d.high),
-            "wilcoxon_p": d.wilcoxon_p,
-            "note": d.note,
-            "pairs_dropped": d.dropped,
-        }
-        for d in paired_comparisons(chosen, reference, confidence)
-    ]
-    return {
-        "confidence": confidence,
-        "reference": reference,
-        "report": None if report is None else str(report),
-        "missions": missions,
-        "paired": paired,
-    }
-
-
-def _method_json(cell: Cell) -> dict[str, Any]:
-    """One mission × method of summary_json: lists with one entry per set."""
-    ratio = cell.last_over_first
-    return {
-        "trials": cell.trials,
-        "sets": len(cell.sets),
-        "set_names": cell.set_names,
-        "update_limit": cell.update_limit or None,
-        "updates_mean": [_none_if_nan(s.updates.mean) for s in cell.sets],
-        "updates_ci95": [_none_if_nan(s.updates.half_width) for s in cell.sets],
-        "updates_median": [_none_if_nan(s.median_updates) for s in cell.sets],
-        "censored_runs": [s.censored for s in cell.sets],
-        "time_mean_s": [_none_if_nan(s.time_s.mean) for s in cell.sets],
-        "time_ci95_s": [_none_if_nan(s.time_s.half_width) for s in cell.sets],
-        "success_rate": [_none_if_nan(s.success) for s in cell.sets],
-        "success_ci": [[_none_if_nan(v) for v in s.success_ci] for s in cell.sets],
-        "reached": [s.reached for s in cell.sets],
-        "runs": [s.runs for s in cell.sets],
-        "contacts_mean": [_none_if_nan(s.contacts.mean) for s in cell.sets],
-        "last_over_first": None
-        if ratio is None
-        else {
-            "value": _none_if_nan(ratio.value),
-            "ci_low": _none_if_nan(ratio.low),
-            "ci_high": _none_if_nan(ratio.high),
-            "trials": ratio.n,
-            "note": ratio.note,
-        },
-    }
-
-
-def _none_if_nan(x: float) -> float | None:
-    return None if x != x else float(x)

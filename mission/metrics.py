@@ -1,21 +1,20 @@
-"""The paper's measures, computed from campaign results, with their spread.
+"""The paper's measures from campaign results, each with its spread.
 
-The paper ran every set once and printed bare numbers; a campaign runs N seeded trials, so each
-measure here comes with a confidence interval: Student-t for means, Wilson for success rates.
-Every method meets the same worlds (trial t, set s have the same seeds for every method), so
-methods are compared PAIRED by seed (`paired_comparisons`): the per-seed difference with its
-t interval and a Wilcoxon signed-rank p-value, and each method's last-set / first-set ratio of
-means with a paired bootstrap interval (`last_over_first`).
+The paper ran every set once; a campaign runs N seeded trials, so means come with Student-t
+intervals and success rates with Wilson intervals. Every method meets the same worlds (trial t,
+set s have the same seeds for every method), so methods are compared paired by seed: the
+per-seed difference with a Wilcoxon signed-rank p, and the last/first ratio of means with a
+paired bootstrap interval.
 
 Censoring: a run that did not reach the goal by ground truth counts at its update limit
-(`effective_updates`), whatever stopped it (the update limit, the time limit, hunger, a goal
-the companion believed in but was not at). Means are then lower bounds of the true cost, so
-medians are given beside them.
+(`effective_updates`), whatever stopped it, so means are lower bounds of the true cost and
+medians stand beside them.
 """
 
 from __future__ import annotations
 
 import math
+import string
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -45,14 +44,14 @@ class Interval:
         return self.mean + self.half_width
 
     def clipped(self, lowest: float, highest: float) -> tuple[float, float]:
-        """(low, high) cut to the possible range [lowest, highest]: a t-interval is symmetric
-        and can pass 0 updates or the update limit, the data cannot."""
+        """(low, high) cut to what the data can be: a t-interval is symmetric and can pass
+        0 updates or the update limit."""
         if math.isnan(self.half_width):
             return (self.mean, self.mean)
         return (max(lowest, self.low), min(highest, self.high))
 
     def format(self, digits: int = 1) -> str:
-        """'m ± h' for tables; '–' when there is no data, the bare mean when n = 1."""
+        """'m ± h'; '–' without data, the bare mean when n = 1."""
         if self.n == 0 or math.isnan(self.mean):
             return "–"
         if math.isnan(self.half_width):
@@ -63,22 +62,15 @@ class Interval:
 def mean_interval(values: Sequence[float], confidence: float = 0.95) -> Interval:
     """Mean ± the two-sided t-interval half-width (sample standard deviation, n − 1 dof)."""
     data = np.asarray(values, dtype=float)
-    if data.ndim != 1:
-        raise ValueError(f"expected a 1-D sequence of numbers, got shape {data.shape}")
-    n = int(data.size)
-    if n == 0:
-        return Interval(math.nan, math.nan, 0)
-    mean = float(data.mean())
-    if n == 1:
-        return Interval(mean, math.nan, 1)
+    n = data.size
+    if n < 2:
+        return Interval(float(data.mean()) if n else math.nan, math.nan, n)
     sem = float(data.std(ddof=1)) / math.sqrt(n)
-    return Interval(mean, float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sem, n)
+    return Interval(float(data.mean()), float(stats.t.ppf(0.5 + confidence / 2, n - 1)) * sem, n)
 
 
 def intervals_apart(a: Interval, b: Interval) -> bool:
-    """True when the two intervals do not overlap (the report's 'clearly different')."""
-    if any(math.isnan(v) for v in (a.low, a.high, b.low, b.high)):
-        return False
+    """True when the two intervals do not overlap (NaN ends never do)."""
     return a.high < b.low or b.high < a.low
 
 
@@ -88,76 +80,49 @@ def convergence_speeds(sequence: Sequence[float]) -> list[float | None]:
     The paper's plain-grassland trial (69, 60, 39, 45, 39) gives 0.7, 0, –, 0, – : the last
     set has no successor and a set already at L has a zero denominator.
     """
-    values = [float(v) for v in sequence]
-    if not values:
-        return []
-    limit = min(values)
-    speeds: list[float | None] = []
-    for k, a_k in enumerate(values):
-        if k + 1 >= len(values) or a_k == limit:
-            speeds.append(None)
-        else:
-            speeds.append(abs(values[k + 1] - limit) / abs(a_k - limit))
-    return speeds
+    a = [float(v) for v in sequence]
+    low = min(a, default=0.0)
+    return [
+        None if k + 1 == len(a) or a[k] == low else abs(a[k + 1] - low) / abs(a[k] - low)
+        for k in range(len(a))
+    ]
 
 
-@dataclass(frozen=True)
-class QChange:
-    """Tables VIII/IX/XI/XII: how many Q entries rose / fell relative to the initial table."""
-
-    increased: int
-    decreased: int
-
-    @property
-    def total(self) -> int:
-        return self.increased + self.decreased
-
-
-def q_change(initial: np.ndarray, final: np.ndarray, tolerance: float = 0.0) -> QChange:
-    """Count entries of `final` above / below `initial` by more than `tolerance`."""
-    a = np.asarray(initial, dtype=float)
-    b = np.asarray(final, dtype=float)
+def q_change(initial: np.ndarray, final: np.ndarray, tolerance: float = 0.0) -> tuple[int, int]:
+    """(entries of `final` above, below `initial` by more than `tolerance`): Tables VIII-XII."""
+    a, b = np.asarray(initial, dtype=float), np.asarray(final, dtype=float)
     if a.shape != b.shape:
         raise ValueError(
             f"Q-tables differ in shape: initial {a.shape}, final {b.shape} (same agent expected)"
         )
-    delta = b - a
-    return QChange(
-        int(np.count_nonzero(delta > tolerance)), int(np.count_nonzero(delta < -tolerance))
-    )
-
-
-def success_rate(flags: Sequence[bool]) -> float:
-    """Fraction of runs that reached the goal (NaN for no runs)."""
-    return float(np.mean(np.asarray(flags, dtype=bool))) if len(flags) else math.nan
+    return int(np.count_nonzero(b - a > tolerance)), int(np.count_nonzero(b - a < -tolerance))
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a success rate: inside [0, 1] and sensible at 0 % and 100 %,
-    where the normal approximation collapses to zero width. (NaN, NaN) for no runs."""
-    if n == 0:
-        return (math.nan, math.nan)
-    ci = stats.binomtest(int(successes), int(n)).proportion_ci(confidence, method="wilson")
+    """Wilson score interval of a success rate: sensible at 0 % and 100 %, where the normal
+    approximation collapses to zero width."""
+    ci = stats.binomtest(successes, n).proportion_ci(confidence, method="wilson")
     return (max(0.0, float(ci.low)), min(1.0, float(ci.high)))
 
 
 def effective_updates(run: RunResult) -> int:
-    """The updates a run counts with: its own if it reached the goal (ground truth), else
-    its update limit (censored), so a run stopped early on a false goal or by the clock
-    does not look cheap. A run whose limit is unknown (0) counts with its own updates."""
-    if run.reached_goal:
-        return run.updates
-    return max(run.updates, run.update_limit)
-
-
-# --- aggregation of campaign runs into the paper's per-set measures -------------------
-
-SET_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
+    """A run's own updates if it reached the goal (ground truth), else its update limit, so a
+    run stopped early on a false goal or by the clock does not look cheap. A run whose limit
+    is unknown (0) counts with its own updates."""
+    return run.updates if run.reached_goal else max(run.updates, run.update_limit)
 
 
 def set_name(index: int) -> str:
     """Set 0 -> 'A' as in the paper (beyond Z: 'S27')."""
-    return SET_NAMES[index] if index < len(SET_NAMES) else f"S{index + 1}"
+    return string.ascii_uppercase[index] if index < 26 else f"S{index + 1}"
+
+
+def by_cell(results: Iterable[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
+    """(mission, method) -> its runs, in the order met."""
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for r in results:
+        groups.setdefault((r.mission, r.method), []).append(r)
+    return groups
 
 
 @dataclass(frozen=True)
@@ -165,28 +130,30 @@ class SetStats:
     """One mission × method × set over all trials; updates are effective (censored)."""
 
     updates: Interval
-    time_s: Interval
-    success: float
-    contacts: Interval
-    q_increased: dict[str, Interval]
-    q_decreased: dict[str, Interval]
-    q_total: dict[str, Interval]  # the paper's "Total Change": increased + decreased
     median_updates: float  # beside the mean: censored runs pull the mean, less the median
+    time_s: Interval
+    contacts: Interval
     runs: int
     reached: int
     success_ci: tuple[float, float]  # Wilson
-    censored: int  # runs that did not reach the goal, counted at the update limit
+    q_increased: dict[str, Interval]
+    q_decreased: dict[str, Interval]
+    q_total: dict[str, Interval]  # the paper's "Total Change": increased + decreased
+
+    @property
+    def success(self) -> float:
+        return self.reached / self.runs
+
+    @property
+    def censored(self) -> int:
+        """Runs that did not reach the goal, counted at the update limit."""
+        return self.runs - self.reached
 
     def format_updates(self, digits: int = 1) -> str:
-        """'mean ± h (median m)' for tables."""
-        if self.runs == 0:
-            return "–"
         return f"{self.updates.format(digits)} (median {self.median_updates:.{digits}f})"
 
     def format_reached(self) -> str:
         """'k/n = p% [lo–hi%]' with the Wilson interval."""
-        if self.runs == 0:
-            return "–"
         lo, hi = self.success_ci
         return (
             f"{self.reached}/{self.runs} = {100 * self.success:.0f}% "
@@ -205,9 +172,8 @@ class Ratio:
     note: str = ""  # why the interval (or the ratio) is not available
 
     def format(self, digits: int = 2) -> str:
-        """'r [lo, hi]', or the note when there is nothing to show."""
         if math.isnan(self.value):
-            return f"n/a ({self.note})" if self.note else "n/a"
+            return f"n/a ({self.note})"
         if math.isnan(self.low):
             return f"{self.value:.{digits}f} (no interval: {self.note})"
         return f"{self.value:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
@@ -235,47 +201,26 @@ class Cell:
         return set_name(len(self.sets) - 1)
 
 
-def _group(results: Iterable[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
-    groups: dict[tuple[str, str], list[RunResult]] = {}
-    for r in results:
-        groups.setdefault((r.mission, r.method), []).append(r)
-    return groups
-
-
 def _set_stats(rs: Sequence[RunResult], agents: Sequence[str], confidence: float) -> SetStats:
     eff = [float(effective_updates(r)) for r in rs]
-    reached = sum(1 for r in rs if r.reached_goal)
+    reached = sum(r.reached_goal for r in rs)
 
-    def q(pick: int | None, a: str) -> Interval:
-        values = [
-            sum(r.q_changes[a]) if pick is None else r.q_changes[a][pick]
-            for r in rs
-            if a in r.q_changes
-        ]
+    def q(a: str, pick: slice) -> Interval:
+        values = [sum(r.q_changes[a][pick]) for r in rs if a in r.q_changes]
         return mean_interval(values, confidence)
 
     return SetStats(
         updates=mean_interval(eff, confidence),
+        median_updates=float(np.median(eff)),
         time_s=mean_interval([r.sim_time_s for r in rs], confidence),
-        success=success_rate([r.reached_goal for r in rs]),
         contacts=mean_interval([r.contacts for r in rs], confidence),
-        q_increased={a: q(0, a) for a in agents},
-        q_decreased={a: q(1, a) for a in agents},
-        q_total={a: q(None, a) for a in agents},
-        median_updates=float(np.median(eff)) if eff else math.nan,
         runs=len(rs),
         reached=reached,
         success_ci=wilson_interval(reached, len(rs), confidence),
-        censored=len(rs) - reached,
+        q_increased={a: q(a, slice(0, 1)) for a in agents},
+        q_decreased={a: q(a, slice(1, 2)) for a in agents},
+        q_total={a: q(a, slice(None)) for a in agents},
     )
-
-
-def per_trial_updates(runs: Iterable[RunResult]) -> dict[int, dict[int, RunResult]]:
-    """trial -> set index -> run, for pairing sets within a trial or trials across methods."""
-    table: dict[int, dict[int, RunResult]] = {}
-    for r in runs:
-        table.setdefault(r.trial, {})[r.set_index] = r
-    return table
 
 
 def summarize(
@@ -284,50 +229,40 @@ def summarize(
     bootstrap_resamples: int = 10_000,
     bootstrap_seed: int = 0,
 ) -> list[Cell]:
-    """Aggregate runs into per-set statistics for every mission × method present."""
+    """Per-set statistics of every mission × method present."""
     cells = []
-    for (mission, method), runs in _group(results).items():
+    for (mission, method), runs in by_cell(results).items():
         n_sets = 1 + max(r.set_index for r in runs)
-        trials = sorted({r.trial for r in runs})
-        by_set = [[r for r in runs if r.set_index == s] for s in range(n_sets)]
+        table: dict[int, dict[int, int]] = {}  # trial -> set -> effective updates
+        for r in sorted(runs, key=lambda r: (r.trial, r.set_index)):
+            table.setdefault(r.trial, {})[r.set_index] = effective_updates(r)
         agents = sorted({a for r in runs for a in r.q_changes})
-        sets = [_set_stats(rs, agents, confidence) for rs in by_set]
-        table = per_trial_updates(runs)
-        per_trial: list[list[float]] = [[] for _ in range(n_sets)]
-        for t in trials:
-            seq = [table[t].get(k) for k in range(n_sets)]
-            if any(r is None for r in seq):
-                continue
-            speeds = convergence_speeds([effective_updates(r) for r in seq if r is not None])
-            for k, mu in enumerate(speeds):
-                if mu is not None:
-                    per_trial[k].append(mu)
+        sets = [
+            _set_stats([r for r in runs if r.set_index == s], agents, confidence)
+            for s in range(n_sets)
+        ]
+        speeds = [convergence_speeds(list(t.values())) for t in table.values() if len(t) == n_sets]
         ratio = None
         if n_sets >= 2:
-            both = [t for t in trials if 0 in table[t] and n_sets - 1 in table[t]]
-            ratio = last_over_first(
-                [effective_updates(table[t][0]) for t in both],
-                [effective_updates(table[t][n_sets - 1]) for t in both],
-                confidence,
-                bootstrap_resamples,
-                bootstrap_seed,
-            )
+            both = [t for t in table.values() if 0 in t and n_sets - 1 in t]
+            ratio = last_over_first([t[0] for t in both], [t[n_sets - 1] for t in both],
+                                    confidence, bootstrap_resamples, bootstrap_seed)  # fmt: skip
         cells.append(
             Cell(
                 mission=mission,
                 method=method,
-                trials=len(trials),
+                trials=len(table),
                 sets=sets,
                 speeds_of_mean=convergence_speeds([s.updates.mean for s in sets]),
-                speeds_per_trial=[mean_interval(v, confidence) for v in per_trial],
+                speeds_per_trial=[
+                    mean_interval([mu[k] for mu in speeds if mu[k] is not None], confidence)
+                    for k in range(n_sets)
+                ],
                 update_limit=max(r.update_limit for r in runs),
                 last_over_first=ratio,
             )
         )
     return cells
-
-
-# --- paired statistics: every method meets the same seeds ----------------------------------
 
 
 def last_over_first(
@@ -339,31 +274,23 @@ def last_over_first(
 ) -> Ratio:
     """mean(last) / mean(first) over the same trials, with a paired percentile bootstrap.
 
-    A plain resample: draw the trials with replacement (the same draw for both sets, so each
-    trial's pair stays together), take the ratio of the two means, and read the interval off
-    the percentiles of `resamples` such ratios. A seeded numpy Generator makes the interval the
-    same in every report of the same data. Resamples whose first-set mean is 0 are dropped.
+    Each resample draws trials with replacement (the same draw for both sets, so a trial's
+    pair stays together); the interval is read off the percentiles of the resampled ratios.
+    The seeded Generator gives every report of the same data the same interval. Resamples
+    whose first-set mean is 0 are dropped.
     """
-    a = np.asarray(first, dtype=float)
-    b = np.asarray(last, dtype=float)
-    if a.shape != b.shape or a.ndim != 1:
-        raise ValueError(f"first and last must pair up: shapes {a.shape} and {b.shape}")
-    n = int(a.size)
-    if n == 0:
-        return Ratio(math.nan, math.nan, math.nan, 0, "no trial has both sets")
+    a, b = np.asarray(first, dtype=float), np.asarray(last, dtype=float)
     if a.mean() == 0:
-        return Ratio(math.nan, math.nan, math.nan, n, "first-set mean is 0")
+        return Ratio(math.nan, math.nan, math.nan, a.size, "first-set mean is 0")
     value = float(b.mean() / a.mean())
-    if n < 2:
-        return Ratio(value, math.nan, math.nan, n, "one trial")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n, size=(int(resamples), n))
+    if a.size < 2:
+        return Ratio(value, math.nan, math.nan, a.size, "one trial")
+    idx = np.random.default_rng(seed).integers(0, a.size, size=(int(resamples), a.size))
     den = a[idx].mean(axis=1)
     ok = den > 0
-    boot = b[idx].mean(axis=1)[ok] / den[ok]
     tail = 50.0 * (1.0 - confidence)
-    lo, hi = np.percentile(boot, [tail, 100.0 - tail])
-    return Ratio(value, float(lo), float(hi), n)
+    lo, hi = np.percentile(b[idx].mean(axis=1)[ok] / den[ok], [tail, 100.0 - tail])
+    return Ratio(value, float(lo), float(hi), a.size)
 
 
 @dataclass(frozen=True)
@@ -384,7 +311,6 @@ class PairedDiff:
     differences: tuple[float, ...] = ()  # in trial order
 
     def format_diff(self, digits: int = 1) -> str:
-        """'d [lo, hi]' for tables."""
         if self.n == 0:
             return "n/a (no pairs)"
         if math.isnan(self.low):
@@ -392,7 +318,6 @@ class PairedDiff:
         return f"{self.mean:+.{digits}f} [{self.low:+.{digits}f}, {self.high:+.{digits}f}]"
 
     def format_p(self) -> str:
-        """The p-value, or 'n/a (why)'."""
         if self.wilcoxon_p is None:
             return f"n/a ({self.note})"
         text = f"{self.wilcoxon_p:.3g}"
@@ -403,8 +328,8 @@ def wilcoxon_p(differences: Sequence[float], confidence: float = 0.95) -> tuple[
     """Two-sided Wilcoxon signed-rank p of paired differences, or (None, why).
 
     Zero differences (the same run, e.g. set A of two methods that start alike) are dropped
-    (scipy's zero_method='wilcox'). With k non-zero pairs the exact test cannot go below
-    2 / 2^k: the note says so when that is above 1 − confidence."""
+    (zero_method='wilcox'). With k non-zero pairs the exact test cannot go below 2 / 2^k:
+    the note says so when that is above 1 − confidence."""
     d = np.asarray(differences, dtype=float)
     if d.size < 2:
         return None, f"{d.size} pair{'s' if d.size != 1 else ''}: too few"
@@ -420,10 +345,9 @@ def wilcoxon_p(differences: Sequence[float], confidence: float = 0.95) -> tuple[
     if math.isnan(p):
         return None, "undefined for these data"
     floor = 2.0 / 2.0**nonzero
-    note = ""
     if floor > 1.0 - confidence:
-        note = f"{nonzero} non-zero pairs: p cannot go below {floor:.2g}"
-    return p, note
+        return p, f"{nonzero} non-zero pairs: p cannot go below {floor:.2g}"
+    return p, ""
 
 
 def paired_difference(
@@ -434,8 +358,6 @@ def paired_difference(
 ) -> PairedDiff:
     """reference − other at one set, paired by trial; a pair counts only if both runs had
     the same simulator seed (the same world), so results of two campaign seeds never mix."""
-    if not reference or not other:
-        raise ValueError("paired_difference needs runs of both methods")
     ref = {r.trial: r for r in reference if r.set_index == set_index}
     oth = {r.trial: r for r in other if r.set_index == set_index}
     common = sorted(set(ref) & set(oth))
@@ -463,7 +385,7 @@ def paired_comparisons(
     results: Sequence[RunResult], reference: str = "humaq", confidence: float = 0.95
 ) -> list[PairedDiff]:
     """reference − every other method, every mission where both ran, every set both have."""
-    groups = _group(results)
+    groups = by_cell(results)
     out = []
     for (mission, method), runs in sorted(groups.items()):
         ref = groups.get((mission, reference))

@@ -52,20 +52,20 @@ def error_bounds(
     return y, np.vstack([below, above])
 
 
-def _errorbar(
+def _errorbar(ax: plt.Axes, cell: Cell, y: np.ndarray, err: np.ndarray, shift: float) -> None:
+    ax.errorbar(np.arange(len(y)) + shift, y, yerr=err, marker="o", capsize=3, label=cell.method)
+
+
+def _interval_bar(
     ax: plt.Axes, cell: Cell, attr: str, highest: float = math.inf, shift: float = 0.0
 ) -> None:
-    y, err = error_bounds([getattr(s, attr) for s in cell.sets], 0.0, highest)
-    x = np.arange(len(y)) + shift
-    ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=cell.method)
+    _errorbar(ax, cell, *error_bounds([getattr(s, attr) for s in cell.sets], 0.0, highest), shift)
 
 
-def _success_bar(ax: plt.Axes, cell: Cell, shift: float = 0.0) -> None:
-    y = np.array([s.success for s in cell.sets], dtype=float)
-    lo = np.array([s.success_ci[0] for s in cell.sets], dtype=float)
-    hi = np.array([s.success_ci[1] for s in cell.sets], dtype=float)
-    err = np.vstack([np.nan_to_num(y - lo), np.nan_to_num(hi - y)]).clip(0.0, None)
-    ax.errorbar(np.arange(len(y)) + shift, y, yerr=err, marker="o", capsize=3, label=cell.method)
+def _success_bar(ax: plt.Axes, cell: Cell, shift: float) -> None:
+    y = np.array([s.success for s in cell.sets])
+    lo, hi = np.array([s.success_ci for s in cell.sets]).T
+    _errorbar(ax, cell, y, np.vstack([y - lo, hi - y]).clip(0.0, None), shift)
 
 
 def _set_axis(ax: plt.Axes, n_sets: int) -> None:
@@ -74,31 +74,25 @@ def _set_axis(ax: plt.Axes, n_sets: int) -> None:
     ax.grid(alpha=0.3)
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
-
-
 def fig10_figure(cells: Sequence[Cell], mission: str, confidence: float = 0.95) -> Figure:
-    """Fig. 10's figure (not saved): updates, time and reached-goal share per set."""
+    """Updates, time and reached-goal share per set, every method on `mission`."""
     mine = [c for c in cells if c.mission == mission]
-    limit = max(c.update_limit for c in mine) or math.inf
     width = 3 * PANEL_WIDTH_IN
     fig, (ax_u, ax_t, ax_s) = plt.subplots(
         1, 3, figsize=(width, PANEL_HEIGHT_IN + 0.6), layout="constrained"
     )
     for i, c in enumerate(mine):
         shift = DODGE * (i - (len(mine) - 1) / 2)
-        _errorbar(ax_u, c, "updates", float(c.update_limit or math.inf), shift)
-        _errorbar(ax_t, c, "time_s", shift=shift)
+        _interval_bar(ax_u, c, "updates", float(c.update_limit or math.inf), shift)
+        _interval_bar(ax_t, c, "time_s", shift=shift)
         _success_bar(ax_s, c, shift)
     n = max(len(c.sets) for c in mine)
     for ax, label in ((ax_u, "updates to goal (unreached: the limit)"),
                       (ax_t, "time (s, as run)"), (ax_s, "reached the goal")):  # fmt: skip
         _set_axis(ax, n)
         ax.set_ylabel(label)
-    if math.isfinite(limit):
+    limit = max(c.update_limit for c in mine)
+    if limit:
         ax_u.axhline(limit, color="grey", linestyle="--", linewidth=0.8, label="update limit")
         ax_u.set_ylim(0, 1.05 * limit)
     ax_t.set_ylim(bottom=0)
@@ -110,13 +104,9 @@ def fig10_figure(cells: Sequence[Cell], mission: str, confidence: float = 0.95) 
     return fig
 
 
-def fig10(cells: Sequence[Cell], mission: str, path: Path, confidence: float = 0.95) -> Path:
-    """Updates, time and reached-goal share per set, every method on `mission`."""
-    return _save(fig10_figure(cells, mission, confidence), path)
-
-
-def fig11(cells: Sequence[Cell], mission: str, agent: str, path: Path) -> Path | None:
-    """Individual change of Q entries per set (cumulative totals differenced), per method."""
+def fig11_figure(cells: Sequence[Cell], mission: str, agent: str) -> Figure | None:
+    """Individual change of Q entries per set (cumulative totals differenced), per method;
+    None when no method on `mission` has that agent."""
     mine = [c for c in cells if c.mission == mission and agent in c.sets[0].q_increased]
     if not mine:
         return None
@@ -124,34 +114,28 @@ def fig11(cells: Sequence[Cell], mission: str, agent: str, path: Path) -> Path |
     fig, ax = plt.subplots(figsize=(width, PANEL_HEIGHT_IN + 1.0), layout="constrained")
     for c in mine:
         totals = np.array([s.q_total[agent].mean for s in c.sets])
-        individual = np.diff(totals, prepend=0.0)
-        ax.plot(range(len(totals)), individual, marker="o", label=c.method)
+        ax.plot(range(len(totals)), np.diff(totals, prepend=0.0), marker="o", label=c.method)
     _set_axis(ax, max(len(c.sets) for c in mine))
     ax.set_ylabel(f"Q entries changed in the set ({agent})")
     ax.legend(fontsize=8)
     title = f"Fig. 11 — {mission}: per-set change of the {agent} agent's Q entries"
     ax.set_title(wrap_title(title, width, TITLE_CHARS_PER_INCH))
-    return _save(fig, path)
+    return fig
 
 
 def fig13_figure(cells: Sequence[Cell], mission: str) -> Figure:
-    """Fig. 13's figure (not saved): time per set, one panel per method."""
+    """Learning time per set, one panel per method (the paper's MC / DP comparison)."""
     mine = [c for c in cells if c.mission == mission]  # in the report's order
     cols = min(MAX_COLUMNS, len(mine))
     rows = -(-len(mine) // cols)
     width = PANEL_WIDTH_IN * cols
-    fig, axes = plt.subplots(
-        rows,
-        cols,
-        figsize=(width, PANEL_HEIGHT_IN * rows + 0.6),
-        squeeze=False,
-        layout="constrained",
-    )
+    fig, axes = plt.subplots(rows, cols, figsize=(width, PANEL_HEIGHT_IN * rows + 0.6),
+                             squeeze=False, layout="constrained")  # fmt: skip
     top = max(s.time_s.clipped(0.0, math.inf)[1] for c in mine for s in c.sets)
     for ax, c in zip(axes.flat, mine, strict=False):
-        _errorbar(ax, c, "time_s")
+        _interval_bar(ax, c, "time_s")
         ax.set_title(wrap_title(c.method, PANEL_WIDTH_IN, SUBTITLE_CHARS_PER_INCH), fontsize=10)
-        if math.isfinite(top) and top > 0:
+        if top > 0:
             ax.set_ylim(0, 1.05 * top)
         _set_axis(ax, len(c.sets))
         ax.set_xlabel("set")
@@ -163,22 +147,22 @@ def fig13_figure(cells: Sequence[Cell], mission: str) -> Figure:
     return fig
 
 
-def fig13(cells: Sequence[Cell], mission: str, path: Path) -> Path:
-    """Learning time per set, one panel per method (the paper's MC / DP comparison)."""
-    return _save(fig13_figure(cells, mission), path)
-
-
 def all_plots(
     cells: Sequence[Cell], out_dir: Path, goal_agent: str = "goal", confidence: float = 0.95
 ) -> list[Path]:
     """Every figure for every mission in `cells`, written under out_dir/plots/."""
     plot_dir = out_dir / "plots"
     plot_dir.mkdir(parents=True, exist_ok=True)
-    paths: list[Path] = []
+    paths = []
     for mission in sorted({c.mission for c in cells}):
-        paths.append(fig10(cells, mission, plot_dir / f"fig10_{mission}.png", confidence))
-        p11 = fig11(cells, mission, goal_agent, plot_dir / f"fig11_{mission}.png")
-        if p11 is not None:
-            paths.append(p11)
-        paths.append(fig13(cells, mission, plot_dir / f"fig13_{mission}.png"))
+        figures = {
+            "fig10": fig10_figure(cells, mission, confidence),
+            "fig11": fig11_figure(cells, mission, goal_agent),
+            "fig13": fig13_figure(cells, mission),
+        }
+        for name, fig in figures.items():
+            if fig is not None:
+                paths.append(plot_dir / f"{name}_{mission}.png")
+                fig.savefig(paths[-1], dpi=DPI)
+                plt.close(fig)
     return paths

@@ -7,7 +7,7 @@
 Every run's record lands under DIR/<mission>/<method>/trial-NNN/set-X/, the per-run results
 in DIR/<mission>/<method>/results.jsonl, and the report (tables, CSVs, plots) is rebuilt from
 everything under DIR after each campaign. With --json the last stdout line is one JSON
-object (`mission.campaign.summary_json`), one entry per mission × method, nothing repeated:
+object (`mission.report.summary_json`), one entry per mission × method, nothing repeated:
 
     {"confidence": 0.95, "reference": "humaq", "report": "DIR/report.md",
      "missions": {"indoor": {"methods": {"humaq": {"trials": 20, "sets": 5,
@@ -32,7 +32,6 @@ from mission.campaign import (
     load_campaign_results,
     load_settings,
     run_campaign,
-    summary_json,
 )
 
 
@@ -141,7 +140,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"humaq campaign: {exc}", file=sys.stderr)
         return 2
     args = _parser(settings).parse_args(argv)
-    from mission.report import build_report, method_order  # matplotlib: once arguments are good
+    from mission.report import (
+        build_report,
+        method_order,
+        summary_json,
+    )  # matplotlib: once arguments are good
 
     try:
         t0 = time.perf_counter()

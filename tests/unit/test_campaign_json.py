@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from mission.campaign import default_settings, summary_json
+from mission.campaign import default_settings
+from mission.report import summary_json
 from tests.unit.test_report_paired import LIMIT, _campaign
 
 

@@ -13,7 +13,6 @@ from mission.metrics import (
     intervals_apart,
     mean_interval,
     q_change,
-    success_rate,
 )
 
 
@@ -53,16 +52,10 @@ def test_convergence_speed_reproduces_paper_table_xiii() -> None:
 def test_q_change_counts_rises_and_falls() -> None:
     initial = np.array([[0.0, 1.0], [2.0, 3.0]])
     final = np.array([[0.5, 1.0], [1.0, 3.0 + 1e-12]])
-    assert q_change(initial, final).increased == 2
-    change = q_change(initial, final, tolerance=1e-9)
-    assert (change.increased, change.decreased, change.total) == (1, 1, 2)
+    assert q_change(initial, final) == (2, 1)
+    assert q_change(initial, final, tolerance=1e-9) == (1, 1)
 
 
 def test_q_change_rejects_mismatched_tables() -> None:
     with pytest.raises(ValueError, match=r"initial \(2,\), final \(3,\)"):
         q_change(np.zeros(2), np.zeros(3))
-
-
-def test_success_rate() -> None:
-    assert success_rate([True, False, True, True]) == 0.75
-    assert math.isnan(success_rate([]))

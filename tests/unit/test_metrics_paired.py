@@ -76,7 +76,6 @@ def test_wilson_interval_edges() -> None:
     assert lo == 0.0 and 0.0 < hi < 1.0
     lo, hi = wilson_interval(5, 5)
     assert 0.0 < lo < 1.0 and hi == 1.0
-    assert all(math.isnan(v) for v in wilson_interval(0, 0))
 
 
 def test_paired_difference_is_reference_minus_method_by_trial() -> None:
