@@ -8,7 +8,6 @@ Modifier rules, so differences in the results come from how the methods learn.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -23,39 +22,19 @@ from mission.methods.tabular import ModelDP, MonteCarlo
 # keys of a [methods.NAME] table that are the campaign's, not the method's own parameters
 CAMPAIGN_KEYS = frozenset({"carry_over", "humaq"})
 
-
-def _core(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    return TrackedHuMAQ(config, seed)
-
-
-def _phototaxis(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    return Phototaxis(config, seed, speed_level=int(opts["speed_level"]))
-
-
-def _monolithic(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    return Monolithic(config, seed)
-
-
-def _mc(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    return MonteCarlo(config, seed, float(opts["gamma"]), int(opts["speed_level"]))
-
-
-def _dp(config: HumaqConfig, seed: int, opts: dict[str, Any]) -> Policy:
-    gamma, level = float(opts["gamma"]), int(opts["speed_level"])
-    return ModelDP(config, seed, gamma, level, float(opts["theta"]), int(opts["max_sweeps"]))
-
-
-# name -> (factory, the method's own parameter names)
-METHODS: dict[str, tuple[Callable[[HumaqConfig, int, dict[str, Any]], Policy], frozenset[str]]] = {
-    "humaq": (_core, frozenset()),
-    "humaq_paper": (_core, frozenset()),
-    "fresh": (_core, frozenset()),
-    "sumq": (_core, frozenset()),
-    "wlearning": (_core, frozenset()),
-    "phototaxis": (_phototaxis, frozenset({"speed_level"})),
-    "monolithic": (_monolithic, frozenset()),
-    "mc": (_mc, frozenset({"gamma", "speed_level"})),
-    "dp": (_dp, frozenset({"gamma", "speed_level", "theta", "max_sweeps"})),
+# name -> (class, its own parameters: keyword arguments after config and seed). humaq,
+# humaq_paper, fresh, sumq and wlearning are the core's policy; their [methods.NAME.humaq]
+# and carry_over tell them apart.
+METHODS: dict[str, tuple[type, tuple[str, ...]]] = {
+    "humaq": (TrackedHuMAQ, ()),
+    "humaq_paper": (TrackedHuMAQ, ()),
+    "fresh": (TrackedHuMAQ, ()),
+    "sumq": (TrackedHuMAQ, ()),
+    "wlearning": (TrackedHuMAQ, ()),
+    "phototaxis": (Phototaxis, ("speed_level",)),
+    "monolithic": (Monolithic, ()),
+    "mc": (MonteCarlo, ("gamma", "speed_level")),
+    "dp": (ModelDP, ("gamma", "speed_level", "theta", "max_sweeps")),
 }
 
 
@@ -68,15 +47,15 @@ def build_policy(name: str, settings: dict[str, Any], seed: int) -> Policy:
     """A fresh, seeded policy of method `name` with its [methods.NAME] settings."""
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; expected one of {sorted(METHODS)}")
-    factory, params = METHODS[name]
+    cls, params = METHODS[name]
     opts = {k: v for k, v in settings.items() if k not in CAMPAIGN_KEYS}
-    unknown, missing = sorted(set(opts) - params), sorted(params - set(opts))
+    unknown, missing = sorted(set(opts) - set(params)), sorted(set(params) - set(opts))
     if unknown or missing:
         raise ValueError(
             f"[methods.{name}]: expected parameters {sorted(params)} (plus carry_over, humaq); "
             f"unknown {unknown}, missing {missing}"
         )
-    return factory(method_config(settings), int(seed), opts)
+    return cls(method_config(settings), int(seed), **opts)
 
 
 def q_pairs(policy: Policy) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -25,6 +25,8 @@ from companion.humaq.config import HumaqConfig
 from companion.humaq.states import Percepts, RepetitionTracker, perceive
 from companion.humaq.types import Decision, Observation, UpdateRecord
 
+QChanges = dict[str, list[tuple[int, int, float, float]]]  # agent -> (state, action, old, new)
+
 
 @dataclass(frozen=True)
 class Choice:
@@ -40,6 +42,8 @@ class Choice:
 
 @dataclass
 class _Pending:
+    """The step `decide` opened and `learn` closes."""
+
     obs: Observation
     percepts: Percepts
     decision: Decision
@@ -47,14 +51,18 @@ class _Pending:
     action: int | None
 
 
-class BaselinePolicy:
-    """Step bookkeeping for a baseline: subclasses implement `choose` and `update`.
+def _reward_agent(cls: type, n_states: int, n_actions: int) -> Any:
+    """An agent whose table is never used: only its eq. 3a/3b/Hunger reward is."""
+    return cls(QTable(np.zeros((n_states, n_actions)), np.zeros((n_states, n_actions), int)))
 
-    `choose(obs, percepts) -> Choice` picks the move for the current sweep;
-    `update(pending, reward, next_percepts, terminal)` learns from the closed step and returns
-    its Q changes. Unless `learns_shutdown`, shutdown follows a hand-coded Hunger rule
-    (battery low), so those baselines compare driving, not battery management; the hard
-    safety floor shuts every method down.
+
+class BaselinePolicy:
+    """Step bookkeeping for a baseline: subclasses implement `choose` and, to learn, `update`
+    (per step, returns its Q changes) or `on_end_run` (per run).
+
+    Unless `learns_shutdown`, shutdown follows a hand-coded Hunger rule (battery low), so those
+    baselines compare driving, not battery management; the hard safety floor shuts every
+    method down.
     """
 
     learns_shutdown: ClassVar[bool] = False
@@ -74,12 +82,11 @@ class BaselinePolicy:
         self._pending: _Pending | None = None
         self._last: tuple[Observation, Percepts] | None = None
         self._index = 0
-        # the agents here only compute eq. 3a/3b rewards; their tables are never used
-        self._goal = GoalSeekingAgent(QTable(np.zeros((1024, 8)), np.zeros((1024, 8), int)))
-        self._obstacle = ObstacleAvoidanceAgent(QTable(np.zeros((250, 5)), np.zeros((250, 5), int)))
-        self._hunger = HungerAgent(QTable(np.zeros((2, 2)), np.zeros((2, 2), int)))
-
-    # --- subclass hooks ---------------------------------------------------------------------
+        self._agents = {
+            "goal": _reward_agent(GoalSeekingAgent, 1024, 8),
+            "obstacle": _reward_agent(ObstacleAvoidanceAgent, 250, 5),
+            "hunger": _reward_agent(HungerAgent, 2, 2),
+        }
 
     def choose(self, obs: Observation, percepts: Percepts) -> Choice:
         """The move for this sweep."""
@@ -87,7 +94,7 @@ class BaselinePolicy:
 
     def update(
         self, pending: _Pending, reward: float, next_percepts: Percepts, terminal: bool
-    ) -> dict[str, list[tuple[int, int, float, float]]]:
+    ) -> QChanges:
         return {}
 
     def on_end_run(self) -> None:
@@ -108,12 +115,10 @@ class BaselinePolicy:
     def _percepts(self, obs: Observation) -> Percepts:
         """Percepts of `obs`, pushing its sweep into the repetition window exactly once: the
         observation that closes one step (learn) opens the next (decide)."""
-        if self._last is not None and self._last[0] is obs:
-            return self._last[1]
-        rep = self._tracker.push(max(obs.sweep.light))
-        percepts = perceive(obs, rep, self.config)
-        self._last = (obs, percepts)
-        return percepts
+        if self._last is None or self._last[0] is not obs:
+            rep = self._tracker.push(max(obs.sweep.light))
+            self._last = (obs, perceive(obs, rep, self.config))
+        return self._last[1]
 
     def decide(self, obs: Observation) -> Decision:
         percepts = self._percepts(obs)
@@ -125,20 +130,16 @@ class BaselinePolicy:
             shutdown=choice.shutdown,
             sector=None if choice.shutdown else choice.sector,
             speed_level=0 if choice.shutdown else choice.speed_level,
-            info={
-                "percepts": percepts.to_json(),
-                "state": choice.state,
-                "action": choice.action,
-                **choice.info,
-            },
-        )
+            info={"percepts": percepts.to_json(), "state": choice.state,
+                  "action": choice.action, **choice.info},
+        )  # fmt: skip
         self._pending = _Pending(obs, percepts, decision, choice.state, choice.action)
         return decision
 
     def learn(self, next_obs: Observation, reached_goal: bool) -> UpdateRecord:
         if self._pending is None:
             raise RuntimeError("learn() called without a preceding decide()")
-        pending = self._pending
+        pending, self._pending = self._pending, None
         self._index += 1
         next_percepts = self._percepts(next_obs)
         step = Transition(
@@ -151,18 +152,13 @@ class BaselinePolicy:
             reached_goal=reached_goal,
             speed_level=pending.decision.speed_level,
         )
-        raw = {
-            "goal": self._goal.reward(step, self.config),
-            "obstacle": self._obstacle.reward(step, self.config),
-            "hunger": self._hunger.reward(step, self.config),
-        }
+        raw = {name: agent.reward(step, self.config) for name, agent in self._agents.items()}
         weights = self.config.weights
         reward = sum(raw[name] * weights.of(name) for name in self.reward_agents)
-        terminal = reached_goal or pending.decision.shutdown
         changes = {}
         if pending.state is not None:
+            terminal = reached_goal or pending.decision.shutdown
             changes = self.update(pending, reward, next_percepts, terminal)
-        self._pending = None
         return UpdateRecord(
             index=self._index,
             decision=pending.decision,
@@ -183,7 +179,11 @@ class BaselinePolicy:
         self.runs_completed = int(state["runs_completed"])
         self.rng.bit_generator.state = state["rng"]
 
-    # --- helpers ----------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return self.base_state()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.load_base_state(state)
 
     def modify(self, rotation: int, level: int, percepts: Percepts) -> tuple[int | None, int, list]:
         """The Modifier's Rule I (blocked sector -> next bright one) and Rule II (speed cap)."""

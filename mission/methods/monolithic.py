@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.humaq.agents import N_SPEED_LEVELS, SHUTDOWN, HungerAgent, select_action
+from companion.humaq.agents import N_SPEED_LEVELS, SHUTDOWN, select_action
 from companion.humaq.arbiters import (
     JOINT_SHUTDOWN,
     N_JOINT_ACTIONS,
@@ -24,7 +24,7 @@ from companion.humaq.arbiters import (
 from companion.humaq.config import HumaqConfig
 from companion.humaq.states import N_HUNGER_STATES, N_OBSTACLE_STATES, Percepts
 from companion.humaq.types import Observation
-from mission.methods.base import BaselinePolicy, Choice, _Pending
+from mission.methods.base import BaselinePolicy, Choice, QChanges, _Pending
 
 
 def joint_state(percepts: Percepts) -> int:
@@ -51,26 +51,22 @@ class SparseQ:
             self.initial[state] = row.copy()
         return self.values[state]
 
+    def _stack(self, rows: dict[int, np.ndarray]) -> np.ndarray:
+        """The rows seen so far, in state order."""
+        if not rows:
+            return np.zeros((0, self.n_actions))
+        return np.stack([rows[k] for k in sorted(rows)])
+
     def pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """(initial, current) of every row seen so far, in state order."""
-        keys = sorted(self.values)
-        if not keys:
-            empty = np.zeros((0, self.n_actions))
-            return empty, empty
-        return np.stack([self.initial[k] for k in keys]), np.stack([self.values[k] for k in keys])
+        return self._stack(self.initial), self._stack(self.values)
 
     def to_state(self) -> dict[str, Any]:
-        keys = sorted(self.values)
-        empty = np.zeros((0, self.n_actions))
-
-        def stack(rows: dict[int, np.ndarray]) -> np.ndarray:
-            return np.stack([rows[k] for k in keys]) if keys else empty
-
         return {
-            "states": np.asarray(keys, dtype=np.int64),
-            "values": stack(self.values),
-            "visits": stack(self.visits).astype(np.int64),
-            "initial": stack(self.initial),
+            "states": np.asarray(sorted(self.values), dtype=np.int64),
+            "values": self._stack(self.values),
+            "visits": self._stack(self.visits).astype(np.int64),
+            "initial": self._stack(self.initial),
             "init_rng": self.rng.bit_generator.state,
         }
 
@@ -106,20 +102,14 @@ class Monolithic(BaselinePolicy):
         for sector, zone in enumerate(percepts.sector_zones):
             if zone == 0:
                 mask[joint_action(sector, 0) : joint_action(sector, N_SPEED_LEVELS - 1) + 1] = False
-        mask[JOINT_SHUTDOWN] = bool(
-            HungerAgent.allowed(self._hunger, percepts.hunger, self.config)[SHUTDOWN]
-        )
+        hunger = self._agents["hunger"]
+        mask[JOINT_SHUTDOWN] = bool(hunger.allowed(percepts.hunger, self.config)[SHUTDOWN])
         return mask
 
     def choose(self, obs: Observation, percepts: Percepts) -> Choice:
         state = joint_state(percepts)
-        pick = select_action(
-            self.table.row(state),
-            self.config.exploration,
-            self.runs_completed,
-            self.rng,
-            self._allowed(percepts),
-        )
+        pick = select_action(self.table.row(state), self.config.exploration,
+                             self.runs_completed, self.rng, self._allowed(percepts))  # fmt: skip
         decoded = decode_joint_action(pick.action)
         info = {"explored": pick.explored}
         if decoded is None:
@@ -131,19 +121,20 @@ class Monolithic(BaselinePolicy):
 
     def update(
         self, pending: _Pending, reward: float, next_percepts: Percepts, terminal: bool
-    ) -> dict[str, list[tuple[int, int, float, float]]]:
-        assert pending.state is not None and pending.action is not None
-        row = self.table.row(pending.state)
+    ) -> QChanges:
+        s, a = pending.state, pending.action
+        assert s is not None and a is not None
+        row = self.table.row(s)
         future = 0.0
         if not terminal:
             nxt = self.table.row(joint_state(next_percepts))
             future = float(nxt[self._allowed(next_percepts)].max())
-        visits = self.table.visits[pending.state]
-        old = float(row[pending.action])
-        beta = self.config.learning.beta(int(visits[pending.action]))
-        row[pending.action] = old + beta * (reward + self.config.learning.gamma * future - old)
-        visits[pending.action] += 1
-        return {"joint": [(pending.state, pending.action, old, float(row[pending.action]))]}
+        visits = self.table.visits[s]
+        old = float(row[a])
+        beta = self.config.learning.beta(int(visits[a]))
+        row[a] = old + beta * (reward + self.config.learning.gamma * future - old)
+        visits[a] += 1
+        return {"joint": [(s, a, old, float(row[a]))]}
 
     def q_pairs(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         return {"joint": self.table.pairs()}

@@ -7,8 +7,6 @@ mission does not need learning. "Blocked" (zone 0) and the speed cap per zone ar
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from companion.humaq.config import HumaqConfig
@@ -17,29 +15,25 @@ from companion.humaq.types import Observation
 from mission.methods.base import BaselinePolicy, Choice
 
 
+def check_speed_level(config: HumaqConfig, speed_level: int, what: str) -> int:
+    """A configured speed level (Table VI), or a clear error."""
+    levels = len(config.speed.levels_rpm)
+    if not 0 <= speed_level < levels:
+        raise ValueError(f"{what}: expected 0..{levels - 1}, got {speed_level!r}")
+    return int(speed_level)
+
+
 class Phototaxis(BaselinePolicy):
     """Brightest sector beyond zone 0 (all 8 in brightness order), at a safe speed level."""
 
     def __init__(self, config: HumaqConfig, seed: int, speed_level: int) -> None:
         super().__init__(config, seed)
-        levels = len(config.speed.levels_rpm)
-        if not 0 <= speed_level < levels:
-            raise ValueError(
-                f"phototaxis speed_level: expected 0..{levels - 1}, got {speed_level!r}"
-            )
-        self.speed_level = speed_level
+        self.speed_level = check_speed_level(config, speed_level, "phototaxis speed_level")
 
     def choose(self, obs: Observation, percepts: Percepts) -> Choice:
-        order = np.argsort(-np.asarray(obs.sweep.light, dtype=float), kind="stable")
-        for sector in (int(s) for s in order):
+        for sector in np.argsort(-np.asarray(obs.sweep.light, dtype=float), kind="stable"):
             zone = percepts.sector_zones[sector]
             if zone > 0:
                 speed = min(self.speed_level, self.config.zones.speed_cap_by_zone[zone])
-                return Choice(sector, speed, info={"rule": "brightest unblocked sector"})
+                return Choice(int(sector), speed, info={"rule": "brightest unblocked sector"})
         return Choice(None, 0, info={"rule": "every sector blocked: stand still"})
-
-    def state_dict(self) -> dict[str, Any]:
-        return self.base_state()
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.load_base_state(state)

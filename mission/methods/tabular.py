@@ -26,29 +26,24 @@ from companion.humaq.config import HumaqConfig
 from companion.humaq.learner import innate_prior
 from companion.humaq.states import Percepts, n_goal_states
 from companion.humaq.types import N_SECTORS, Observation
-from mission.methods.base import BaselinePolicy, Choice, _Pending
+from mission.methods.base import BaselinePolicy, Choice, QChanges, _Pending
+from mission.methods.phototaxis import check_speed_level
 
 TERMINAL = -1  # the absorbing state after the goal (or a shutdown)
-
-
-def _check_unit(name: str, value: float) -> float:
-    if not 0.0 <= float(value) <= 1.0:
-        raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
-    return float(value)
 
 
 class _GoalTabular(BaselinePolicy):
     """Epsilon-greedy over a Q table of goal states × rotations, through the Modifier."""
 
     reward_agents = ("goal",)  # they learn where to go: from the goal-seeking agent's reward
+    ARRAYS: tuple[str, ...] = ("q", "q_initial")  # the state_dict beside base_state
 
     def __init__(self, config: HumaqConfig, seed: int, gamma: float, speed_level: int) -> None:
         super().__init__(config, seed)
-        self.gamma = _check_unit("gamma", gamma)
-        levels = len(config.speed.levels_rpm)
-        if not 0 <= speed_level < levels:
-            raise ValueError(f"speed_level: expected 0..{levels - 1}, got {speed_level!r}")
-        self.speed_level = speed_level
+        if not 0.0 <= float(gamma) <= 1.0:
+            raise ValueError(f"gamma: expected a value in [0, 1], got {gamma!r}")
+        self.gamma = float(gamma)
+        self.speed_level = check_speed_level(config, speed_level, "speed_level")
         lr = config.learning
         self.q = self.rng.uniform(
             lr.init_low, lr.init_high, size=(n_goal_states(config), N_SECTORS)
@@ -58,40 +53,37 @@ class _GoalTabular(BaselinePolicy):
         self.q += innate_prior("goal", self.q.shape[0], PriorityArbiter(), config)
         self.q_initial = self.q.copy()
 
-    @property
-    def epsilon(self) -> float:
-        """The core's exploration schedule (HuMAQ's own), decaying across runs."""
-        return self.config.exploration.epsilon(self.runs_completed)
-
     def choose(self, obs: Observation, percepts: Percepts) -> Choice:
         state = percepts.goal
         explore, pick = self.rng.random(), int(self.rng.integers(N_SECTORS))
         greedy = int(np.argmax(self.q[state]))
-        rotation = pick if explore < self.epsilon else greedy
+        epsilon = self.config.exploration.epsilon(self.runs_completed)  # HuMAQ's own schedule
+        rotation = pick if explore < epsilon else greedy
         sector, speed, notes = self.modify(rotation, self.speed_level, percepts)
         info = {"rotation": rotation, "explored": rotation != greedy, "notes": notes}
         # credit the sector actually driven toward (as HuMAQ's goal agent); standing still
         # teaches nothing about a rotation
-        action = sector if sector is not None else None
-        return Choice(sector, speed, state if action is not None else None, action, info=info)
+        return Choice(sector, speed, None if sector is None else state, sector, info=info)
 
     def q_pairs(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         return {"goal": (self.q_initial, self.q)}
 
-    def _tables_state(self) -> dict[str, Any]:
-        return {**self.base_state(), "q": self.q.copy(), "q_initial": self.q_initial.copy()}
+    def state_dict(self) -> dict[str, Any]:
+        return {**self.base_state(), **{k: getattr(self, k).copy() for k in self.ARRAYS}}
 
-    def _load_tables(self, state: dict[str, Any]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         q = np.asarray(state["q"], dtype=float)
         if q.shape != self.q.shape:
             raise ValueError(f"Q table: expected shape {self.q.shape}, got {q.shape}")
         self.load_base_state(state)
-        self.q = q.copy()
-        self.q_initial = np.asarray(state["q_initial"], dtype=float).copy()
+        for k in self.ARRAYS:
+            setattr(self, k, np.asarray(state[k], dtype=getattr(self, k).dtype).copy())
 
 
 class MonteCarlo(_GoalTabular):
     """On-policy first-visit Monte Carlo control, epsilon-soft."""
+
+    ARRAYS = ("q", "q_initial", "returns_sum", "returns_n")
 
     def __init__(self, config: HumaqConfig, seed: int, gamma: float, speed_level: int) -> None:
         super().__init__(config, seed, gamma, speed_level)
@@ -103,36 +95,23 @@ class MonteCarlo(_GoalTabular):
         super().begin_run(run_index)
         self._episode = []
 
-    def update(self, pending: _Pending, reward: float, next_percepts: Percepts,
-               terminal: bool) -> dict[str, list[tuple[int, int, float, float]]]:  # fmt: skip
+    def update(
+        self, pending: _Pending, reward: float, next_percepts: Percepts, terminal: bool
+    ) -> QChanges:
         assert pending.state is not None and pending.action is not None
         self._episode.append((pending.state, pending.action, reward))
         return {}  # Monte Carlo learns only from complete returns, at the end of the run
 
     def on_end_run(self) -> None:
-        g = 0.0
-        returns: list[float] = [0.0] * len(self._episode)
-        for i in range(len(self._episode) - 1, -1, -1):
-            g = self._episode[i][2] + self.gamma * g
-            returns[i] = g
-        seen: set[tuple[int, int]] = set()
-        for (s, a, _), g_i in zip(self._episode, returns, strict=True):
-            if (s, a) in seen:
-                continue
-            seen.add((s, a))
-            self.returns_sum[s, a] += g_i
+        g, first_visit = 0.0, {}
+        for s, a, r in reversed(self._episode):
+            g = r + self.gamma * g
+            first_visit[(s, a)] = g  # an earlier visit overwrites a later one
+        for (s, a), g in first_visit.items():
+            self.returns_sum[s, a] += g
             self.returns_n[s, a] += 1
             self.q[s, a] = self.returns_sum[s, a] / self.returns_n[s, a]
         self._episode = []
-
-    def state_dict(self) -> dict[str, Any]:
-        return {**self._tables_state(), "returns_sum": self.returns_sum.copy(),
-                "returns_n": self.returns_n.copy()}  # fmt: skip
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._load_tables(state)
-        self.returns_sum = np.asarray(state["returns_sum"], dtype=float).copy()
-        self.returns_n = np.asarray(state["returns_n"], dtype=np.int64).copy()
 
 
 class ModelDP(_GoalTabular):
@@ -150,8 +129,9 @@ class ModelDP(_GoalTabular):
         self.reward_sum: dict[tuple[int, int], float] = defaultdict(float)
         self.last_sweeps = 0
 
-    def update(self, pending: _Pending, reward: float, next_percepts: Percepts,
-               terminal: bool) -> dict[str, list[tuple[int, int, float, float]]]:  # fmt: skip
+    def update(
+        self, pending: _Pending, reward: float, next_percepts: Percepts, terminal: bool
+    ) -> QChanges:
         assert pending.state is not None and pending.action is not None
         key = (pending.state, pending.action)
         self.counts[key][TERMINAL if terminal else next_percepts.goal] += 1
@@ -161,21 +141,20 @@ class ModelDP(_GoalTabular):
     def on_end_run(self) -> None:
         if not self.counts:
             return
-        model = []
+        model = []  # (s, a, mean reward, next states, their probabilities)
         for (s, a), nexts in sorted(self.counts.items()):
             n = sum(nexts.values())
-            targets = np.array([t for t in nexts], dtype=np.int64)
+            targets = np.array(list(nexts), dtype=np.int64)
             probs = np.array([c / n for c in nexts.values()])
             model.append((s, a, self.reward_sum[(s, a)] / n, targets, probs))
-        q = self.q
         for sweep in range(1, self.max_sweeps + 1):
-            v = q.max(axis=1)
+            v = self.q.max(axis=1)
             delta = 0.0
             for s, a, r, targets, probs in model:
                 future = np.where(targets == TERMINAL, 0.0, v[np.maximum(targets, 0)])
                 new = r + self.gamma * float(probs @ future)
-                delta = max(delta, abs(new - q[s, a]))
-                q[s, a] = new
+                delta = max(delta, abs(new - self.q[s, a]))
+                self.q[s, a] = new
             self.last_sweeps = sweep
             if delta < self.theta:
                 break
@@ -183,17 +162,17 @@ class ModelDP(_GoalTabular):
     def state_dict(self) -> dict[str, Any]:
         keys = sorted(self.counts)
         transitions = [
-            (s, a, t, c) for (s, a) in keys for t, c in sorted(self.counts[(s, a)].items())
+            (s, a, t, c) for s, a in keys for t, c in sorted(self.counts[(s, a)].items())
         ]
         return {
-            **self._tables_state(),
+            **super().state_dict(),
             "transitions": np.asarray(transitions, dtype=np.int64).reshape(-1, 4),
             "reward_keys": np.asarray(keys, dtype=np.int64).reshape(-1, 2),
             "reward_sums": np.asarray([self.reward_sum[k] for k in keys], dtype=float),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._load_tables(state)
+        super().load_state_dict(state)
         self.counts = defaultdict(lambda: defaultdict(int))
         for s, a, t, c in np.asarray(state["transitions"], dtype=np.int64):
             self.counts[(int(s), int(a))][int(t)] = int(c)
