@@ -121,23 +121,14 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
             trial=spec.trial,
             settings=spec.runner_settings,
         )
-        q = {
-            agent: q_change(before, now, spec.q_change_tolerance)
-            for agent, (before, now) in q_pairs(policy).items()
-        }
-        results.append(replace(result, q_changes=q, hunger_low_q=_hunger_low_values(policy)))
+        pairs = q_pairs(policy)
+        tol = spec.q_change_tolerance
+        q = {a: q_change(before, now, tol) for a, (before, now) in pairs.items()}
+        # Q(battery low, continue), Q(battery low, shut down) of the priority arbiter's Hunger
+        hunger = pairs.get("hunger", (None, np.empty(0)))[1]
+        low_q = [float(v) for v in hunger[1]] if hunger.shape == (2, 2) else []
+        results.append(replace(result, q_changes=q, hunger_low_q=low_q))
     return results
-
-
-def _hunger_low_values(policy: Any) -> list[float]:
-    """Q(battery low, continue) and Q(battery low, shut down) of a policy with the priority
-    arbiter's Hunger table (2 states x 2 actions); [] for any other method."""
-    from mission.methods import q_pairs
-
-    pair = q_pairs(policy).get("hunger")
-    if pair is None or pair[1].shape != (2, 2):
-        return []
-    return [float(v) for v in pair[1][1]]
 
 
 TRIAL_FILE = "trial.json"
@@ -317,15 +308,8 @@ def run_campaign(
         _run_ray(todo, plan.address) if plan.backend == "ray" else _run_local(todo, plan.workers)
     )
     by_cell: dict[str, list[RunResult]] = {}
-    with tqdm(
-        total=len(specs),
-        initial=len(done),
-        desc="trials",
-        unit="trial",
-        file=sys.stderr,
-        disable=not progress,
-        dynamic_ncols=True,
-    ) as bar:
+    with tqdm(total=len(specs), initial=len(done), desc="trials", unit="trial", file=sys.stderr,
+              disable=not progress, dynamic_ncols=True) as bar:  # fmt: skip
         for spec, trial_results in done:
             by_cell.setdefault(spec.out_dir, []).extend(trial_results)
         for spec, trial_results in stream:

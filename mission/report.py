@@ -406,9 +406,8 @@ def _intro(cells: Sequence[Cell], confidence: float) -> list[str]:
     ]
     if unknown:
         lines += [
-            f"No update limit is on record for {', '.join(unknown)} (old results whose run "
-            "directories and missions are gone): their unreached runs count at their own "
-            "length.",
+            f"No update limit is on record for {', '.join(unknown)} (results written before "
+            "runs kept their limit): their unreached runs count at their own length.",
             "",
         ]
     return lines

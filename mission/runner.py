@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import json
 import time
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,14 +22,12 @@ from companion.controller import INTERRUPTED, run_mission
 from companion.humaq.types import Observation, Policy, UpdateRecord
 from companion.link import VirtualLink
 from mission.gc_pause import gc_paused
-from sitl.missions import Mission, MissionError, load_mission
+from sitl.missions import Mission, load_mission
 from sitl.virtual import VirtualSitl
 
 # The simulator's settings under every in-process run, beneath the campaign's [runner.sim]:
-# only the streams the companion reads (sitl.streams "companion"). Nobody else is on this link
-# and every message costs encode + decode time on the virtual clock; this is also exactly the
-# set of the runs recorded before the simulator streamed ArduPilot's whole default set, so the
-# same seeds give the same runs.
+# only the streams the companion reads (sitl.streams "companion"): nobody else is on this link,
+# and runs recorded before the simulator streamed ArduPilot's whole default set rebuild exactly.
 RUNNER_SIM_CONFIG: dict[str, Any] = {"streams": {"default_set": "companion"}}
 TIME_LIMIT = "time_limit"  # end reason: the simulated clock passed the run's time limit
 EMBEDDED_SUFFIX = "(embedded)"  # how sitl.missions marks an embedded mission's source
@@ -57,8 +54,8 @@ class RunResult:
     # agent -> (entries increased, entries decreased) vs the trial's initial (set A) table
     q_changes: dict[str, tuple[int, int]] = field(default_factory=dict)
     # the run's own update limit (the mission's, or a campaign's [runner.companion] override):
-    # the report counts a run that did not reach the goal at this many updates (censored).
-    # 0 = not known (an old record whose run directory and mission are gone).
+    # the report counts a run that did not reach the goal at this many updates (censored);
+    # 0 = not known (a record written before runs kept their limit)
     update_limit: int = 0
     # Hunger: the updates decided on a low battery (Case I), and the Hunger agent's values of
     # (battery low, continue) and (battery low, shut down) when the run ended ([] for a
@@ -77,27 +74,9 @@ class RunResult:
         """Inverse of `to_json`; a missing field is a clear error."""
         try:
             q = {k: (int(v[0]), int(v[1])) for k, v in data.get("q_changes", {}).items()}
-            limit = data.get("update_limit")
-            if limit is None:  # results.jsonl written before runs recorded their limit
-                limit = recorded_update_limit(data.get("run_dir", ""), data.get("mission", ""))
-            return cls(**{**data, "q_changes": q, "update_limit": int(limit)})
+            return cls(**{**data, "q_changes": q})
         except TypeError as exc:
             raise ValueError(f"run result: {exc} (got keys {sorted(data)})") from exc
-
-
-def recorded_update_limit(run_dir: str, mission: str) -> int:
-    """The update limit of a run recorded without one: its run directory's config.toml
-    ([run] max_updates, what the companion really used), else the mission's
-    [limits] max_updates if `mission` loads, else 0 (unknown)."""
-    try:
-        with (Path(run_dir) / "config.toml").open("rb") as f:
-            return int(tomllib.load(f)["run"]["max_updates"])
-    except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
-        pass
-    try:
-        return int(load_mission(mission).limits.max_updates)
-    except (MissionError, OSError):
-        return 0
 
 
 def write_results(path: Path, results: list[RunResult]) -> None:
@@ -194,12 +173,9 @@ def run_once(
 ) -> RunResult:
     """One run of `policy` on a fresh simulator; the record goes to `run_dir`.
 
-    `settings` is the campaign's [runner] table: `max_sim_time_s`, and optional `sim` /
-    `companion` override tables for the simulator's and the companion's own config loaders.
-
-    The run ends as the companion decides (goal by its light threshold, update limit, hunger)
-    or when the simulated clock passes the mission's / runner's time limit. Whether the goal
-    was reached is then read off the simulator's ground truth.
+    `settings` is the campaign's [runner] table (`max_sim_time_s`, optional `sim` / `companion`
+    overrides). The run ends as the companion decides (goal by its light threshold, update
+    limit, hunger) or at the time limit; whether the goal was reached is ground truth.
     """
     settings = settings or {}
     m = mission if isinstance(mission, Mission) else load_mission(mission)

@@ -7,12 +7,13 @@ and `humaq companion` never loads the simulator.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import os
 import sys
 from importlib import metadata
 
-from companion.cli import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK
+from companion.cli import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_OK, HelpFormatter
 
 DISTRIBUTION = "humaq-rover"  # pyproject.toml [project] name: where --version is read
 
@@ -28,6 +29,12 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "replay": ("mission.cli.replay", "main", "mission log replay and verification"),
     "check": ("companion.cli.check", "main", "preflight of a vehicle before a mission"),
 }
+
+
+def command_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """A subcommand's parser: the shared exit codes below its help, defaults in it."""
+    return argparse.ArgumentParser(prog=prog, description=description, epilog=EXIT_CODES_HELP,
+                                   formatter_class=HelpFormatter)  # fmt: skip
 
 
 def _usage() -> str:

@@ -18,11 +18,11 @@ import sys
 import time
 from pathlib import Path
 
-from companion.cli import EXIT_CODES_HELP, HelpFormatter
 from companion.cli import run as companion_cli
 from companion.cli.console import add_output_arguments, setup_logging
 from companion.config import ConfigError, load_config, with_overrides
 from companion.humaq.config import DEFAULT_PRESET
+from mission.cli import command_parser
 from mission.runner import mission_ref
 from sitl.missions import MissionError, load_mission
 
@@ -52,46 +52,32 @@ class SitlProcess:
         self.url = self._wait_listening()
 
     def _wait_listening(self) -> str:
-        sel = selectors.DefaultSelector()
-        sel.register(self.proc.stdout, selectors.EVENT_READ)
-        deadline = time.monotonic() + SITL_START_TIMEOUT_S
-        try:
+        with selectors.DefaultSelector() as sel:
+            sel.register(self.proc.stdout, selectors.EVENT_READ)
+            deadline = time.monotonic() + SITL_START_TIMEOUT_S
             while time.monotonic() < deadline and self.proc.poll() is None:
-                if not sel.select(timeout=0.5):
-                    continue
-                line = self.proc.stdout.readline()
-                m = LISTENING.match(line.strip())
-                if m:
-                    return m.group(1)
-        finally:
-            sel.close()
-        self.stop()
-        err = self.proc.stderr.read().strip().splitlines()[-1:] if self.proc.stderr else []
-        raise RuntimeError(
-            f"the simulator did not start listening within {SITL_START_TIMEOUT_S} s"
-            + (f": {err[0]}" if err else "")
-        )
+                if sel.select(timeout=0.5):
+                    m = LISTENING.match(self.proc.stdout.readline().strip())
+                    if m:
+                        return m.group(1)
+        ended = self.proc.poll() is not None
+        err = self.stop().strip().splitlines()[-1:]
+        what = "exited" if ended else f"did not start listening within {SITL_START_TIMEOUT_S} s"
+        raise RuntimeError(f"the simulator {what}" + (f": {err[0]}" if err else ""))
 
-    def stop(self) -> None:
+    def stop(self) -> str:
+        """SIGTERM (then kill) unless it already ended; returns what it wrote to stderr."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=SITL_STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None and not stream.closed:
-                stream.close()
+        try:
+            return self.proc.communicate(timeout=SITL_STOP_TIMEOUT_S)[1]
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.communicate()[1]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="humaq demo",
-        description="Simulator + companion on an embedded mission over local TCP.",
-        epilog=EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
-    )
+    p = command_parser("humaq demo", "Simulator + companion on an embedded mission over local TCP.")
     p.add_argument("--mission", default=DEFAULT_MISSION, help="embedded name or TOML file")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulator and companion")

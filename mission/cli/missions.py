@@ -15,7 +15,7 @@ from typing import Any
 
 from msgspec import to_builtins
 
-from companion.cli import EXIT_CODES_HELP, HelpFormatter
+from mission.cli import command_parser
 from sitl.missions import Mission, MissionError, list_missions, load_mission
 
 
@@ -70,12 +70,7 @@ def _show_text(m: Mission) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="humaq mission",
-        description="List the embedded missions or show / check one.",
-        epilog=EXIT_CODES_HELP,
-        formatter_class=HelpFormatter,
-    )
+    parser = command_parser("humaq mission", "List the embedded missions or show / check one.")
     sub = parser.add_subparsers(dest="action", required=True)
     ls = sub.add_parser("list", help="the embedded missions, one line each")
     ls.add_argument("--json", action="store_true", help="one JSON object per line")

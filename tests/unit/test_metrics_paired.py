@@ -150,17 +150,10 @@ def test_interval_clipped_to_the_possible_range() -> None:
     assert Interval(7.0, math.nan, 1).clipped(0.0, 200.0) == (7.0, 7.0)
 
 
-def test_old_results_without_update_limit_get_one(tmp_path) -> None:
-    base = _run("humaq", 0, 0, 12, reached=False).to_json()
-    del base["update_limit"]
-    run_dir = tmp_path / "run"
-    run_dir.mkdir()
-    (run_dir / "config.toml").write_text("[run]\nmax_updates = 8\n")
-    lines = [
-        {**base, "run_dir": str(run_dir)},  # the companion's config on record: 8
-        {**base, "run_dir": str(tmp_path / "gone")},  # no config: the mission's limit
-        {**base, "run_dir": "", "mission": "no_such_mission"},  # neither: unknown
-    ]
+def test_old_results_without_update_limit_count_as_unknown(tmp_path) -> None:
+    old = _run("humaq", 0, 0, 12, reached=False).to_json()
+    del old["update_limit"]  # written before runs kept their limit
     path = tmp_path / "results.jsonl"
-    path.write_text("".join(json.dumps(x) + "\n" for x in lines))
-    assert [r.update_limit for r in read_results(path)] == [8, 200, 0]
+    path.write_text(json.dumps(old) + "\n")
+    (run,) = read_results(path)
+    assert run.update_limit == 0 and effective_updates(run) == 12
