@@ -18,7 +18,7 @@ import functools
 import hashlib
 import json
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
@@ -241,9 +241,6 @@ class CampaignPlan:
         if not self.missions:
             raise CampaignError("--mission: expected at least one mission")
 
-    def cell_dir(self, mission: str, method: str) -> Path:
-        return self.out_dir / _safe_name(mission) / method
-
     def method_settings(self, method: str) -> dict[str, Any]:
         """[methods.NAME] with the campaign-wide [core] overrides under its own `humaq`."""
         settings = copy.deepcopy(self.settings["methods"].get(method, {}))
@@ -260,7 +257,7 @@ class CampaignPlan:
                 trial=t,
                 sets=self.sets,
                 campaign_seed=self.seed,
-                out_dir=str(self.cell_dir(mission, method)),
+                out_dir=str(self.out_dir / _dir_name(mission) / method),
                 method_settings=self.method_settings(method),
                 runner_settings=copy.deepcopy(self.settings["runner"]),
                 q_change_tolerance=float(self.settings["campaign"]["q_change_tolerance"]),
@@ -282,28 +279,21 @@ def defaults_digest() -> str:
     return h.hexdigest()
 
 
-def _safe_name(mission: str) -> str:
+def _dir_name(mission: str) -> str:
     """A mission file path becomes its stem as a directory name."""
     return Path(mission).stem if mission.endswith(".toml") else mission
 
 
-def run_campaign(
-    plan: CampaignPlan,
-    progress: bool = True,
-    on_result: Callable[[list[RunResult]], None] | None = None,
-) -> list[RunResult]:
+def run_campaign(plan: CampaignPlan, progress: bool = True) -> list[RunResult]:
     """Run every trial of the plan, write DIR/<mission>/<method>/results.jsonl, return all."""
     plan.validate()
     for mission in plan.missions:
         _check_mission(mission)
     specs = plan.specs()
     plan.out_dir.mkdir(parents=True, exist_ok=True)
-    done: list[tuple[TrialSpec, list[RunResult]]] = []
-    todo = list(specs)
-    if plan.resume:
-        kept = [(spec, finished_trial(spec)) for spec in specs]
-        done = [(spec, r) for spec, r in kept if r is not None]
-        todo = [spec for spec, r in kept if r is None]
+    kept = [(spec, finished_trial(spec) if plan.resume else None) for spec in specs]
+    done = [(spec, r) for spec, r in kept if r is not None]
+    todo = [spec for spec, r in kept if r is None]
     stream = (
         _run_ray(todo, plan.address) if plan.backend == "ray" else _run_local(todo, plan.workers)
     )
@@ -314,8 +304,6 @@ def run_campaign(
             by_cell.setdefault(spec.out_dir, []).extend(trial_results)
         for spec, trial_results in stream:
             by_cell.setdefault(spec.out_dir, []).extend(trial_results)
-            if on_result is not None:
-                on_result(trial_results)
             last = trial_results[-1]
             bar.set_postfix_str(f"{last.mission}/{last.method} last set {last.updates} upd")
             bar.update(1)

@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from mission.metrics import Cell, Interval, set_name
+from mission.metrics import Cell, set_name
 
 DPI = 110  # readable in a markdown viewer, small files
 TITLE_CHARS_PER_INCH = 11  # characters of a ~12 pt suptitle that fit in one inch of width
@@ -41,31 +41,20 @@ def wrap_title(text: str, width_in: float, chars_per_inch: float) -> str:
     return "\n".join(textwrap.wrap(text, max(10, int(width_in * chars_per_inch))))
 
 
-def error_bounds(
-    ivs: Sequence[Interval], lowest: float = 0.0, highest: float = math.inf
-) -> tuple[np.ndarray, np.ndarray]:
-    """Means and matplotlib's (2, n) yerr of intervals cut to [lowest, highest]."""
-    y = np.array([iv.mean for iv in ivs], dtype=float)
-    bounds = np.array([iv.clipped(lowest, highest) for iv in ivs], dtype=float).reshape(-1, 2)
-    below = np.clip(np.nan_to_num(y - bounds[:, 0]), 0.0, None)
-    above = np.clip(np.nan_to_num(bounds[:, 1] - y), 0.0, None)
-    return y, np.vstack([below, above])
-
-
-def _errorbar(ax: plt.Axes, cell: Cell, y: np.ndarray, err: np.ndarray, shift: float) -> None:
+def _bars(ax: plt.Axes, cell: Cell, y: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+          shift: float = 0.0) -> None:  # fmt: skip
+    """Means with error bars from lo to hi (a NaN end draws no bar)."""
+    err = np.vstack([np.nan_to_num(y - lo), np.nan_to_num(hi - y)]).clip(0.0, None)
     ax.errorbar(np.arange(len(y)) + shift, y, yerr=err, marker="o", capsize=3, label=cell.method)
 
 
-def _interval_bar(
+def _interval_bars(
     ax: plt.Axes, cell: Cell, attr: str, highest: float = math.inf, shift: float = 0.0
 ) -> None:
-    _errorbar(ax, cell, *error_bounds([getattr(s, attr) for s in cell.sets], 0.0, highest), shift)
-
-
-def _success_bar(ax: plt.Axes, cell: Cell, shift: float) -> None:
-    y = np.array([s.success for s in cell.sets])
-    lo, hi = np.array([s.success_ci for s in cell.sets]).T
-    _errorbar(ax, cell, y, np.vstack([y - lo, hi - y]).clip(0.0, None), shift)
+    """The sets' `attr` intervals, cut to what the data can be: [0, highest]."""
+    ivs = [getattr(s, attr) for s in cell.sets]
+    lo, hi = np.array([iv.clipped(0.0, highest) for iv in ivs]).T
+    _bars(ax, cell, np.array([iv.mean for iv in ivs]), lo, hi, shift)
 
 
 def _set_axis(ax: plt.Axes, n_sets: int) -> None:
@@ -83,9 +72,10 @@ def fig10_figure(cells: Sequence[Cell], mission: str, confidence: float = 0.95) 
     )
     for i, c in enumerate(mine):
         shift = DODGE * (i - (len(mine) - 1) / 2)
-        _interval_bar(ax_u, c, "updates", float(c.update_limit or math.inf), shift)
-        _interval_bar(ax_t, c, "time_s", shift=shift)
-        _success_bar(ax_s, c, shift)
+        _interval_bars(ax_u, c, "updates", float(c.update_limit or math.inf), shift)
+        _interval_bars(ax_t, c, "time_s", shift=shift)
+        lo, hi = np.array([s.success_ci for s in c.sets]).T
+        _bars(ax_s, c, np.array([s.success for s in c.sets]), lo, hi, shift)
     n = max(len(c.sets) for c in mine)
     for ax, label in ((ax_u, "updates to goal (unreached: the limit)"),
                       (ax_t, "time (s, as run)"), (ax_s, "reached the goal")):  # fmt: skip
@@ -133,7 +123,7 @@ def fig13_figure(cells: Sequence[Cell], mission: str) -> Figure:
                              squeeze=False, layout="constrained")  # fmt: skip
     top = max(s.time_s.clipped(0.0, math.inf)[1] for c in mine for s in c.sets)
     for ax, c in zip(axes.flat, mine, strict=False):
-        _interval_bar(ax, c, "time_s")
+        _interval_bars(ax, c, "time_s")
         ax.set_title(wrap_title(c.method, PANEL_WIDTH_IN, SUBTITLE_CHARS_PER_INCH), fontsize=10)
         if top > 0:
             ax.set_ylim(0, 1.05 * top)
