@@ -38,6 +38,8 @@ PAPER_METHOD = "humaq_paper"  # the paper's preset: compared against humaq like 
 PHOTOTAXIS_METHOD = "phototaxis"  # the greedy rule that tells a trap mission from an easy one
 METHOD_NOTES = {PAPER_METHOD: "paper preset"}  # shown beside a method's name in tables
 HUNGER_END = "hunger_shutdown"  # companion.controller's end reason for a shutdown decision
+UPDATES_NOTE = "Updates: mean ± t half-width (median), unreached runs counted at the update limit."
+ONE_SET_NOTE = "One set only: no last/first ratio (it needs ≥ 2 sets)."
 
 
 def method_label(method: str) -> str:
@@ -283,7 +285,7 @@ def write_csvs(
              for k, (mu, iv) in enumerate(zip(c.speeds_of_mean, c.speeds_per_trial, strict=True))],
         ),
         "paired.csv": (
-            (*PAIRED_COLUMNS[:-1], "pairs_dropped_seed_mismatch"),
+            (*PAIRED_COLUMNS[:-1], "pairs_dropped_seed_mismatch"),  # --json: pairs_dropped
             [_paired_row(d) for d in paired],
         ),
         "last_over_first.csv": (
@@ -439,11 +441,9 @@ def _methods_section(cells: Sequence[Cell]) -> list[str]:
     if multi:
         header += [f"updates {last}", f"{last}/A (bootstrap CI)"]
     header += [f"time {last} (s)", f"reached goal ({last})", f"contacts ({last})"]
-    lines = ["## Method comparison", "",
-             "Updates: mean ± t half-width (median), unreached runs counted at the update limit.",
-             ""]  # fmt: skip
+    lines = ["## Method comparison", "", UPDATES_NOTE, ""]
     if not multi:
-        lines += ["One set only: no last/first ratio (it needs ≥ 2 sets).", ""]
+        lines += [ONE_SET_NOTE, ""]
     return lines + _md_table(header, rows)
 
 
@@ -505,7 +505,7 @@ def _paired_section(
             )  # fmt: skip
         ratios = [(c, c.last_over_first) for c in mine if c.last_over_first is not None]
         if not ratios:
-            lines += ["One set only: no last/first ratio (it needs ≥ 2 sets).", ""]
+            lines += [ONE_SET_NOTE, ""]
             continue
         lines += [
             f"Last set / set A, ratio of mean updates, paired bootstrap {pct} interval "
@@ -526,9 +526,8 @@ def _updates_section(cells: Sequence[Cell]) -> list[str]:
     lines = [
         "## Updates and time to goal per set (Tables VII, X)",
         "",
-        "Updates: mean ± t half-width (median), unreached runs counted at the update limit. "
-        "Time: as run (a run stopped early keeps its short time). Reached: runs at the goal, "
-        "with the Wilson interval.",
+        f"{UPDATES_NOTE} Time: as run (a run stopped early keeps its short time). Reached: "
+        "runs at the goal, with the Wilson interval.",
         "",
     ]
     for c in cells:
