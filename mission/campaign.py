@@ -18,22 +18,19 @@ import functools
 import hashlib
 import json
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from multiprocessing import get_context
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 import tomlconf
 from mission.runner import RunResult, read_results, write_results
-
-if TYPE_CHECKING:
-    from mission.metrics import Cell
 
 SIM_STREAM, POLICY_STREAM = 0, 1  # SeedSequence streams of one (trial, set)
 RESULTS_FILE = "results.jsonl"
@@ -124,24 +121,14 @@ def run_trial(spec: TrialSpec) -> list[RunResult]:
             trial=spec.trial,
             settings=spec.runner_settings,
         )
-        changes = {
-            agent: q_change(before, now, spec.q_change_tolerance)
-            for agent, (before, now) in q_pairs(policy).items()
-        }
-        q = {agent: (c.increased, c.decreased) for agent, c in changes.items()}
-        results.append(replace(result, q_changes=q, hunger_low_q=_hunger_low_values(policy)))
+        pairs = q_pairs(policy)
+        tol = spec.q_change_tolerance
+        q = {a: q_change(before, now, tol) for a, (before, now) in pairs.items()}
+        # Q(battery low, continue), Q(battery low, shut down) of the priority arbiter's Hunger
+        hunger = pairs.get("hunger", (None, np.empty(0)))[1]
+        low_q = [float(v) for v in hunger[1]] if hunger.shape == (2, 2) else []
+        results.append(replace(result, q_changes=q, hunger_low_q=low_q))
     return results
-
-
-def _hunger_low_values(policy: Any) -> list[float]:
-    """Q(battery low, continue) and Q(battery low, shut down) of a policy with the priority
-    arbiter's Hunger table (2 states x 2 actions); [] for any other method."""
-    from mission.methods import q_pairs
-
-    pair = q_pairs(policy).get("hunger")
-    if pair is None or pair[1].shape != (2, 2):
-        return []
-    return [float(v) for v in pair[1][1]]
 
 
 TRIAL_FILE = "trial.json"
@@ -254,9 +241,6 @@ class CampaignPlan:
         if not self.missions:
             raise CampaignError("--mission: expected at least one mission")
 
-    def cell_dir(self, mission: str, method: str) -> Path:
-        return self.out_dir / _safe_name(mission) / method
-
     def method_settings(self, method: str) -> dict[str, Any]:
         """[methods.NAME] with the campaign-wide [core] overrides under its own `humaq`."""
         settings = copy.deepcopy(self.settings["methods"].get(method, {}))
@@ -273,7 +257,7 @@ class CampaignPlan:
                 trial=t,
                 sets=self.sets,
                 campaign_seed=self.seed,
-                out_dir=str(self.cell_dir(mission, method)),
+                out_dir=str(self.out_dir / _dir_name(mission) / method),
                 method_settings=self.method_settings(method),
                 runner_settings=copy.deepcopy(self.settings["runner"]),
                 q_change_tolerance=float(self.settings["campaign"]["q_change_tolerance"]),
@@ -295,47 +279,31 @@ def defaults_digest() -> str:
     return h.hexdigest()
 
 
-def _safe_name(mission: str) -> str:
+def _dir_name(mission: str) -> str:
     """A mission file path becomes its stem as a directory name."""
     return Path(mission).stem if mission.endswith(".toml") else mission
 
 
-def run_campaign(
-    plan: CampaignPlan,
-    progress: bool = True,
-    on_result: Callable[[list[RunResult]], None] | None = None,
-) -> list[RunResult]:
+def run_campaign(plan: CampaignPlan, progress: bool = True) -> list[RunResult]:
     """Run every trial of the plan, write DIR/<mission>/<method>/results.jsonl, return all."""
     plan.validate()
     for mission in plan.missions:
         _check_mission(mission)
     specs = plan.specs()
     plan.out_dir.mkdir(parents=True, exist_ok=True)
-    done: list[tuple[TrialSpec, list[RunResult]]] = []
-    todo = list(specs)
-    if plan.resume:
-        kept = [(spec, finished_trial(spec)) for spec in specs]
-        done = [(spec, r) for spec, r in kept if r is not None]
-        todo = [spec for spec, r in kept if r is None]
+    kept = [(spec, finished_trial(spec) if plan.resume else None) for spec in specs]
+    done = [(spec, r) for spec, r in kept if r is not None]
+    todo = [spec for spec, r in kept if r is None]
     stream = (
         _run_ray(todo, plan.address) if plan.backend == "ray" else _run_local(todo, plan.workers)
     )
     by_cell: dict[str, list[RunResult]] = {}
-    with tqdm(
-        total=len(specs),
-        initial=len(done),
-        desc="trials",
-        unit="trial",
-        file=sys.stderr,
-        disable=not progress,
-        dynamic_ncols=True,
-    ) as bar:
+    with tqdm(total=len(specs), initial=len(done), desc="trials", unit="trial", file=sys.stderr,
+              disable=not progress, dynamic_ncols=True) as bar:  # fmt: skip
         for spec, trial_results in done:
             by_cell.setdefault(spec.out_dir, []).extend(trial_results)
         for spec, trial_results in stream:
             by_cell.setdefault(spec.out_dir, []).extend(trial_results)
-            if on_result is not None:
-                on_result(trial_results)
             last = trial_results[-1]
             bar.set_postfix_str(f"{last.mission}/{last.method} last set {last.updates} upd")
             bar.update(1)
@@ -370,100 +338,3 @@ def load_campaign_results(out_dir: Path) -> list[RunResult]:
             f"{out_dir}: no {RESULTS_FILE} or finished trials under <mission>/<method>/ (run first)"
         )
     return results
-
-
-def summary_json(
-    results: Sequence[RunResult],
-    settings: dict[str, Any],
-    pairs: Sequence[tuple[str, str]] | None = None,
-    report: Path | None = None,
-    reference: str = "humaq",
-) -> dict[str, Any]:
-    """The CLI's --json object, one entry per mission × method and no field repeated:
-
-    {"confidence": 0.95, "reference": "humaq", "report": PATH,
-     "missions": {MISSION: {"methods": {METHOD: {per-set lists, see _method_json}}}},
-     "paired": [{"mission", "reference", "method", "set", "n_pairs", "diff_mean",
-                 "diff_ci_low", "diff_ci_high", "wilcoxon_p", "note", "pairs_dropped"}, ...]}
-
-    `pairs` picks and orders the (mission, method) entries (default: all, as found); the paired
-    list compares `reference` with every other picked method of the same mission. Updates are
-    effective (unreached runs at the update limit); NaN becomes null."""
-    from mission.metrics import paired_comparisons, set_name, summarize
-
-    camp = settings["campaign"]
-    confidence = float(camp["confidence"])
-    if pairs is None:
-        pairs = list(dict.fromkeys((r.mission, r.method) for r in results))
-    picked = set(pairs)
-    chosen = [r for r in results if (r.mission, r.method) in picked]
-    cells = {
-        (c.mission, c.method): c
-        for c in summarize(
-            chosen, confidence, int(camp["bootstrap_resamples"]), int(camp["bootstrap_seed"])
-        )
-    }
-    missions: dict[str, Any] = {}
-    for mission, method in pairs:
-        cell = cells.get((mission, method))
-        if cell is not None:
-            entry = missions.setdefault(mission, {"methods": {}})
-            entry["methods"][method] = _method_json(cell)
-    paired = [
-        {
-            "mission": d.mission,
-            "reference": d.reference,
-            "method": d.method,
-            "set": set_name(d.set_index),
-            "n_pairs": d.n,
-            "diff_mean": _none_if_nan(d.mean),
-            "diff_ci_low": _none_if_nan(d.low),
-            "diff_ci_high": _none_if_nan(d.high),
-            "wilcoxon_p": d.wilcoxon_p,
-            "note": d.note,
-            "pairs_dropped": d.dropped,
-        }
-        for d in paired_comparisons(chosen, reference, confidence)
-    ]
-    return {
-        "confidence": confidence,
-        "reference": reference,
-        "report": None if report is None else str(report),
-        "missions": missions,
-        "paired": paired,
-    }
-
-
-def _method_json(cell: Cell) -> dict[str, Any]:
-    """One mission × method of summary_json: lists with one entry per set."""
-    ratio = cell.last_over_first
-    return {
-        "trials": cell.trials,
-        "sets": len(cell.sets),
-        "set_names": cell.set_names,
-        "update_limit": cell.update_limit or None,
-        "updates_mean": [_none_if_nan(s.updates.mean) for s in cell.sets],
-        "updates_ci95": [_none_if_nan(s.updates.half_width) for s in cell.sets],
-        "updates_median": [_none_if_nan(s.median_updates) for s in cell.sets],
-        "censored_runs": [s.censored for s in cell.sets],
-        "time_mean_s": [_none_if_nan(s.time_s.mean) for s in cell.sets],
-        "time_ci95_s": [_none_if_nan(s.time_s.half_width) for s in cell.sets],
-        "success_rate": [_none_if_nan(s.success) for s in cell.sets],
-        "success_ci": [[_none_if_nan(v) for v in s.success_ci] for s in cell.sets],
-        "reached": [s.reached for s in cell.sets],
-        "runs": [s.runs for s in cell.sets],
-        "contacts_mean": [_none_if_nan(s.contacts.mean) for s in cell.sets],
-        "last_over_first": None
-        if ratio is None
-        else {
-            "value": _none_if_nan(ratio.value),
-            "ci_low": _none_if_nan(ratio.low),
-            "ci_high": _none_if_nan(ratio.high),
-            "trials": ratio.n,
-            "note": ratio.note,
-        },
-    }
-
-
-def _none_if_nan(x: float) -> float | None:
-    return None if x != x else float(x)
