@@ -104,11 +104,16 @@ def test_flipped_byte_in_the_data_is_detected(tmp_path):
         load_state(path)
 
 
-def test_checksum_catches_a_consistent_archive_with_altered_values(tmp_path):
+def _saved_members(tmp_path):
+    """A saved table file and its archive members, to be altered and written back."""
     path = tmp_path / "q.npz"
     save_state(path, policy_state())
     with np.load(path) as archive:
-        members = {name: archive[name] for name in archive.files}
+        return path, {name: archive[name] for name in archive.files}
+
+
+def test_checksum_catches_a_consistent_archive_with_altered_values(tmp_path):
+    path, members = _saved_members(tmp_path)
     members["agents/goal/q"] = members["agents/goal/q"] + 1.0
     np.savez(path, **members)  # valid zip, valid CRCs, header unchanged
     with pytest.raises(QTableDamagedError, match="checksum mismatch"):
@@ -116,10 +121,7 @@ def test_checksum_catches_a_consistent_archive_with_altered_values(tmp_path):
 
 
 def test_other_version_is_a_schema_error(tmp_path):
-    path = tmp_path / "q.npz"
-    save_state(path, policy_state())
-    with np.load(path) as archive:
-        members = {name: archive[name] for name in archive.files}
+    path, members = _saved_members(tmp_path)
     header = json.loads(str(members[HEADER_MEMBER][()]))
     header["version"] = 99
     members[HEADER_MEMBER] = np.array(json.dumps(header))
