@@ -136,10 +136,16 @@ class TcpPeer:
     def _serve(self) -> None:
         import select
 
-        self.server.settimeout(5.0)
-        try:
-            self.conn, _ = self.server.accept()
-        except OSError:
+        self.server.settimeout(0.05)  # short, so close() need not wait out an accept
+        while not self._stop.is_set():
+            try:
+                self.conn, _ = self.server.accept()
+                break
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+        if self.conn is None:
             return
         self._accepted.set()
         while not self._stop.is_set():
