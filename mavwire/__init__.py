@@ -96,8 +96,7 @@ class MessageType:
             operator.attrgetter, [f"_{n}_raw" if n in texts else n for n in names]
         )
         # decoding
-        zero = [b"" if n in texts else [0] * length[n] if length[n] else 0 for n in names]
-        self.build = _builder(cls, vars(cls(*zero)), _stored(names, wire, texts, length))
+        self.args_of = _constructor_args(names, wire, texts, length)
         self.unpack = cls.unpacker.unpack_from
         self.zeros = bytes(cls.unpacker.size)  # pads a payload that MAVLink2 cut
 
@@ -130,62 +129,29 @@ def _layout(
     return order, spread, struct.Struct("<" + "".join(codes)).pack
 
 
-def _stored(
+def _constructor_args(
     names: list[str], wire: list[str], texts: set[str], length: dict[str, int]
-) -> dict[str, str]:
-    """What pymavlink stores for each field of a decoded message, as an expression over the
-    unpacked payload `t` (a char array is one item, another array one item per element): the
-    value decode() passes to the constructor (arrays as lists, strings cut at NUL), and for a
-    string the decoded copy its constructor keeps beside the raw bytes."""
+) -> Callable[[tuple], list[Any]]:
+    """The constructor arguments (`names` order) that pymavlink's decode() passes for an
+    unpacked payload `t`, where a char array is one item and another array one item per
+    element: strings without their NUL padding, arrays as lists."""
     at, k = {}, 0
     for n in wire:
         at[n] = k
         k += length[n] or 1
-    stored = {}
-    for n in names:
-        if n in texts:
-            stored[f"_{n}_raw"] = f"t[{at[n]}].rstrip(b'\\x00')"
-            stored[n] = f"msg._{n}_raw.split(b'\\x00', 1)[0].decode('ascii', errors='replace')"
-        elif length[n]:
-            stored[n] = f"list(t[{at[n]}:{at[n] + length[n]}])"
-        else:
-            stored[n] = f"t[{at[n]}]"
-    return stored
 
+    def args(t: tuple) -> list[Any]:
+        out: list[Any] = []
+        for n in names:
+            if n in texts:
+                out.append(t[at[n]].rstrip(b"\x00"))
+            elif length[n]:
+                out.append(list(t[at[n] : at[n] + length[n]]))
+            else:
+                out.append(t[at[n]])
+        return out
 
-# what pymavlink's decode() sets on a message after its constructor, from build()'s arguments
-_SET_BY_DECODE = {
-    "_header": "header",
-    "_payload": f"buf[{_PYMAVLINK_PAYLOAD_AT}:-2]",
-    "_msgbuf": "buf",
-    "_crc": "crc",
-}
-_SHAREABLE = (int, float, str, bytes, type(None))
-
-
-def _builder(cls: type, sample: dict[str, Any], fields: dict[str, str]) -> Callable[..., Message]:
-    """`build(t, header, buf, crc)`: the message pymavlink's decode() makes from the unpacked
-    payload `t`, without running the class's constructor: it stores, attribute by attribute in
-    the constructor's order (`sample`: one instance's), what the constructor and then decode()
-    store: the fields (`fields`: each one's expression over `t`), the frame's header, buffer and
-    CRC, and the constructor's constants. Generated per type, as pymavlink generates its own
-    per-type code (tests/unit/test_mavwire.py compares every type with decode()'s objects)."""
-    lines = ["def build(t, header, buf, crc):", "    msg = new(cls)"]
-    namespace: dict[str, Any] = {"new": object.__new__, "cls": cls}
-    for k, (name, value) in enumerate(sample.items()):
-        if name in _SET_BY_DECODE:
-            expr = _SET_BY_DECODE[name]
-        elif name in fields:
-            expr = fields[name]
-        elif isinstance(value, _SHAREABLE) or value is getattr(cls, name.lstrip("_"), None):
-            expr = f"c{k}"
-            namespace[expr] = value
-        else:
-            raise TypeError(f"{cls.__name__}: its constructor sets {name} to a new object")
-        lines.append(f"    msg.{name} = {expr}")
-    lines.append("    return msg")
-    exec("\n".join(lines), namespace)
-    return namespace["build"]
+    return args
 
 
 class _Types(dict):
@@ -284,7 +250,13 @@ def decode(data: bytes) -> Message | None:
         return None
     header = mavlink.MAVLink_header(msgid, flags, compat, mlen, seq, sysid, compid)
     payload = kind.unpack(covered + kind.zeros, _PAYLOAD_AT - 1)
-    return kind.build(payload, header, bytearray(data), crc)
+    msg = kind.cls(*kind.args_of(payload))
+    # what pymavlink's decode() sets after the constructor
+    msg._header = header
+    msg._msgbuf = bytearray(data)
+    msg._payload = msg._msgbuf[_PYMAVLINK_PAYLOAD_AT:-2]
+    msg._crc = crc
+    return msg
 
 
 def frame_end(buf: bytes, i: int) -> int | None:
