@@ -42,12 +42,13 @@ from companion.humaq.agents import (
     Agent,
     HungerAgent,
     QChange,
+    QTable,
     Selection,
     Transition,
     greedy_action,
     select_action,
 )
-from companion.humaq.config import HumaqConfig
+from companion.humaq.config import HumaqConfig, LearningConfig
 from companion.humaq.states import Percepts
 from companion.humaq.types import N_SECTORS
 
@@ -196,8 +197,11 @@ class _GoalUpdate:
     next_allowed: np.ndarray | None
     discount: float
 
-    def args(self) -> tuple[int, int, float, int | None]:
-        return self.state, self.action, self.reward, self.next_state
+    def apply(self, table: QTable, learning: LearningConfig) -> QChange:
+        return table.watkins(
+            self.state, self.action, self.reward, self.next_state, learning,
+            self.next_allowed, self.discount,
+        )  # fmt: skip
 
 
 class PriorityArbiter(Arbiter):
@@ -220,7 +224,7 @@ class PriorityArbiter(Arbiter):
         table = agents["goal"].table
         for _ in range(learning.replay_passes):
             for update in reversed(self._episode):
-                table.watkins(*update.args(), learning, update.next_allowed, update.discount)
+                update.apply(table, learning)
         self._episode = []
 
     def action_widths(self) -> dict[str, int]:
@@ -442,9 +446,7 @@ class PriorityArbiter(Arbiter):
         )
         if cfg.learning.replay_passes:
             self._episode.append(update)
-        return goal.table.watkins(
-            *update.args(), cfg.learning, update.next_allowed, update.discount
-        )
+        return update.apply(goal.table, cfg.learning)
 
 
 class _JointArbiter(Arbiter):
