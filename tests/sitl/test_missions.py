@@ -86,6 +86,27 @@ def test_goal_threshold_is_reachable_inside_the_goal_radius():
         assert reading >= m.goal.light_threshold, name  # the companion can see the goal
 
 
+NOISE_SIGMAS = 4.0  # a reading this many sigmas above its mean: about 1 in 30,000
+
+
+@pytest.mark.parametrize("name", list_missions())
+def test_goal_threshold_is_not_met_outside_the_goal_radius(name):
+    """The companion stops where its light threshold is met; ground truth judges the run by
+    the radius. A threshold met outside the radius (a noisy reading a few cm out) ends a run
+    that then counts as failed at the update limit."""
+    sitl = VirtualSitl(name)
+    m, sim = sitl.mission, sitl.sim
+    lamp = m.lamps[0]
+    env = m.environment
+    outside = 1.001 * m.goal.radius_m  # just outside, facing the lamp
+    near = sim.light_sensor.lamp_counts(sim.world, lamp.x - outside, lamp.y, 0.0)
+    highest = env.ambient_counts + near + NOISE_SIGMAS * env.light_noise_counts
+    assert highest < m.goal.light_threshold, (
+        f"{name}: at {outside:.3f} m a reading reaches {highest:.0f} counts "
+        f"(mean + {NOISE_SIGMAS:g} sigma), above light_threshold {m.goal.light_threshold:g}"
+    )
+
+
 def test_trap_slit_shows_the_light_but_blocks_the_rover():
     sitl = VirtualSitl("trap_slit")
     world, lamp = sitl.sim.world, sitl.mission.lamps[0]
