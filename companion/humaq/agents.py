@@ -87,6 +87,13 @@ class QTable:
         gamma = learning.gamma if discount is None else discount
         return self._move(state, action, reward + gamma * future, learning)
 
+    def move_toward(
+        self, state: int, action: int, target: float, learning: LearningConfig
+    ) -> QChange:
+        """Q(x,a) += beta(n) * (target - Q(x,a)), for a target computed by the caller (the
+        replay's lambda-return)."""
+        return self._move(state, action, target, learning)
+
     def sarsa(
         self,
         state: int,

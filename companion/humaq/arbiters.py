@@ -203,6 +203,34 @@ class _GoalUpdate:
             self.next_allowed, self.discount,
         )  # fmt: skip
 
+    def lambda_return(
+        self, table: QTable, lam: float, following: _GoalUpdate | None, later: float
+    ) -> float:
+        """r + gamma_t ((1 - lam) max_b Q(x', b) + lam G'), with G' = `later` the return of
+        `following` if that update starts where this one ended (else the one-step target)."""
+        if self.next_state is None:
+            return self.reward
+        bootstrap = table.best_value(self.next_state, self.next_allowed)
+        if following is not None and following.state == self.next_state:
+            bootstrap = (1.0 - lam) * bootstrap + lam * later
+        return self.reward + self.discount * bootstrap
+
+
+def replay_episode(episode: list[_GoalUpdate], table: QTable, learning: LearningConfig) -> None:
+    """One backward pass over a run's goal updates, newest first: each moves toward its
+    lambda-return (`learning.replay_lambda`; 0 = the one-step Watkins target), computed
+    from the table as this pass has left it and the return of the update after it."""
+    lam = learning.replay_lambda
+    following: _GoalUpdate | None = None
+    later = 0.0
+    for update in reversed(episode):
+        if lam <= 0.0:
+            update.apply(table, learning)
+        else:
+            later = update.lambda_return(table, lam, following, later)
+            table.move_toward(update.state, update.action, later, learning)
+        following = update
+
 
 class PriorityArbiter(Arbiter):
     """The paper's Co-ordinator + Modifier (module docstring has the precise rules)."""
@@ -223,8 +251,7 @@ class PriorityArbiter(Arbiter):
         learning = ctx.config.learning
         table = agents["goal"].table
         for _ in range(learning.replay_passes):
-            for update in reversed(self._episode):
-                update.apply(table, learning)
+            replay_episode(self._episode, table, learning)
         self._episode = []
 
     def action_widths(self) -> dict[str, int]:

@@ -56,6 +56,7 @@ class LearningConfig(Section):
     init_low: float
     init_high: float
     replay_passes: Count
+    replay_lambda: Fraction
     init_offset: InitOffsetConfig
     prior: PriorConfig
 

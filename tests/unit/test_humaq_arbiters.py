@@ -308,3 +308,40 @@ def test_backward_replay_carries_the_goal_bonus_to_the_first_update_of_the_run()
     assert table.values[first] > value  # the +100 at the goal now reaches the first choice
     for state, action in set(steps):  # each update applied once more
         assert table.visits[state, action] == visits[state, action] + steps.count((state, action))
+
+
+def _aliased_episode():
+    """Two goal updates: state 0 -> state 1 (reward 0), then state 1 -> terminal with a loss
+    (reward -1). State 1's other action holds a high value learned elsewhere (an aliased
+    state), which the one-step target of the first update bootstraps from."""
+    from companion.humaq.agents import QTable
+    from companion.humaq.arbiters import _GoalUpdate
+
+    table = QTable(np.zeros((2, 2)), np.zeros((2, 2), dtype=np.int64))
+    table.values[1, 1] = 50.0
+    first = _GoalUpdate(0, 0, 0.0, 1, None, 0.9)
+    last = _GoalUpdate(1, 0, -1.0, None, None, 0.9)
+    return table, first, last
+
+
+@pytest.mark.parametrize(("lam", "target"), [(0.0, 0.9 * 50.0), (1.0, 0.9 * -1.0)])
+def test_lambda_replay_moves_toward_the_runs_return_not_an_aliased_bootstrap(lam, target):
+    from companion.humaq.arbiters import replay_episode
+
+    learning = load_humaq_config({"learning": {"replay_lambda": lam}}).learning
+    table, first, last = _aliased_episode()
+    replay_episode([first, last], table, learning)
+    assert table.values[1, 0] == pytest.approx(0.5 * -1.0)  # the terminal loss, beta 0.5
+    # lambda 0: the first choice takes max Q(state 1) = 50 at face value; lambda 1: the
+    # return the run actually met after it, gamma x -1
+    assert table.values[0, 0] == pytest.approx(0.5 * target)
+
+
+def test_lambda_replay_cuts_the_chain_where_the_next_update_starts_elsewhere():
+    from companion.humaq.arbiters import _GoalUpdate, replay_episode
+
+    learning = load_humaq_config({"learning": {"replay_lambda": 1.0}}).learning
+    table, first, _ = _aliased_episode()
+    elsewhere = _GoalUpdate(0, 1, -1.0, None, None, 0.9)  # does not start in state 1
+    replay_episode([first, elsewhere], table, learning)
+    assert table.values[0, 0] == pytest.approx(0.5 * 0.9 * 50.0)  # the one-step target
