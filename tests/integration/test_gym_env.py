@@ -29,6 +29,9 @@ from sitl.missions import load_mission
 MAKE_ID = mission.gym.MAKE_ID
 ACTIONS_SEED = 11
 STEPS = 12  # actions replayed per trajectory
+# per-set update limit of the campaign-parity test: above the 22 updates the quick methods
+# need to reach the lamp on the indoor mission's first two sets, below the ~100 of the slow ones
+SHORT_SET_UPDATES = 25
 
 
 def _make(**kw: Any) -> gymnasium.Env:
@@ -284,21 +287,26 @@ def _recorded_updates(run_dir: str) -> list[tuple[dict[str, Any], int | None, in
 
 
 @pytest.mark.parametrize("method", sorted(METHODS))
-def test_method_agents_on_the_env_repeat_the_campaigns_runs(method):
+def test_method_agents_on_the_env_repeat_the_campaigns_runs(method, tmp_path):
     """goal="light" (the companion's own stop, as campaigns): every campaign method decides on
     the same sweeps (readings, heading, vehicle time) and chooses the same actions, update for
     update, with the same time and ground-truth outcome per set and, for HuMAQ, the same final
-    tables as `run_trial`, bit for bit."""
+    tables as `run_trial`, bit for bit. The update limit is lowered to SHORT_SET_UPDATES: most
+    methods still reach the lamp within it, the slow learners (humaq_paper, monolithic) end
+    at the limit, so both ends are compared in a fraction of the 200-update sets' time."""
     sets = 2
-    env = _make(goal="light")
+    mission_file = _short_mission(
+        tmp_path, "max_updates = 200", f"max_updates = {SHORT_SET_UPDATES}"
+    )
+    env = _make(goal="light", mission=mission_file)
     agent = _SweepRecordingAgent.for_env(env, method, campaign_seed=0, trial=0)
     try:
         ours = [play_episode(env, agent, campaign_sim_seed(0, 0, s), s) for s in range(sets)]
     finally:
         env.close()
     with tempfile.TemporaryDirectory() as out:
-        spec = TrialSpec(mission="indoor", method=method, trial=0, sets=sets, campaign_seed=0,
-                         out_dir=out, method_settings=method_settings(method),
+        spec = TrialSpec(mission=str(mission_file), method=method, trial=0, sets=sets,
+                         campaign_seed=0, out_dir=out, method_settings=method_settings(method),
                          runner_settings=default_settings()["runner"])  # fmt: skip
         theirs = run_trial(spec)
         final, _ = qtables.load_state(Path(theirs[-1].run_dir) / "qtables_final.npz")

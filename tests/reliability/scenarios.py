@@ -426,7 +426,10 @@ def kill_companion_runs(workdir: Path, kills: int = 5, seed: int = 0) -> RunKill
             final.close()
         res.final_run_ok = result.returncode == 0 and result.summary.get("updates") == 2
         if not res.final_run_ok:
-            res.problems.append(f"final run: {result.returncode} {result.stderr.strip()[-300:]}")
+            res.problems.append(
+                f"final run: exit {result.returncode}, summary {result.summary}, "
+                f"stderr {result.stderr.strip()[-300:]}"
+            )
     finally:
         sim.close()
     return res
