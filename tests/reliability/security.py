@@ -223,7 +223,12 @@ def signing(workdir: Path, seed: int = 5) -> SigningResult:
         codes = []
         for name, signing_cfg in (("wrong", {"key_file": str(bad)}), ("none", {})):
             sign = {"signing": {**signing_cfg, "reject_unsigned": True}} if signing_cfg else {}
-            tables = companion_tables(link={"connect_timeout_s": 1.5, **sign})
+            # one attempt per command and parameter: the vehicle ignores every one of them, and
+            # the default retries only repeat that for ~6 s before the same exit code
+            tables = companion_tables(
+                link={"connect_timeout_s": 1.5, **sign},
+                command={"retries": 1, "param_retries": 1},
+            )
             cfg = write_config(workdir / f"{name}.toml", tables)
             comp = Companion(sim.url, workdir, *companion_args(workdir, cfg, name, 2))
             try:
