@@ -108,10 +108,11 @@ def test_light_that_does_not_follow_the_head_fails(sitl_server, tmp_path):
 
 
 def test_check_without_a_vehicle_fails_the_link_and_skips_the_rest():
-    with socket.socket() as s:  # a port nobody listens on
+    # a port nobody listens on: bound, not listening, and held so no other test gets it
+    with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    code, report, out, _ = check(f"tcp:127.0.0.1:{port}")
+        code, report, out, _ = check(f"tcp:127.0.0.1:{port}")
     assert code == 3
     got = statuses(report)
     assert got["link"] == "fail" and set(list(got.values())[1:]) == {"skipped"}

@@ -132,12 +132,12 @@ def test_unreachable_and_malformed_urls_say_what_was_expected():
         open_link("/dev/ttyNOPE,fast")
     import socket
 
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()  # nothing listens there now
-    with pytest.raises(LinkError, match="cannot connect"):
-        open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=2.0)
+    # bound, not listening: connecting is refused, and the port stays held meanwhile
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        with pytest.raises(LinkError, match="cannot connect"):
+            open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=2.0)
 
 
 def test_signing_outgoing_verifies_at_a_peer_with_the_key(tcp_peer):
