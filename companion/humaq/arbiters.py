@@ -218,17 +218,14 @@ class _GoalUpdate:
 
 def replay_episode(episode: list[_GoalUpdate], table: QTable, learning: LearningConfig) -> None:
     """One backward pass over a run's goal updates, newest first: each moves toward its
-    lambda-return (`learning.replay_lambda`; 0 = the one-step Watkins target), computed
-    from the table as this pass has left it and the return of the update after it."""
+    lambda-return (`learning.replay_lambda`; 0 is exactly the one-step Watkins target),
+    computed from the table as this pass has left it and the return of the update after it."""
     lam = learning.replay_lambda
     following: _GoalUpdate | None = None
     later = 0.0
     for update in reversed(episode):
-        if lam <= 0.0:
-            update.apply(table, learning)
-        else:
-            later = update.lambda_return(table, lam, following, later)
-            table.move_toward(update.state, update.action, later, learning)
+        later = update.lambda_return(table, lam, following, later)
+        table.move_toward(update.state, update.action, later, learning)
         following = update
 
 
