@@ -12,6 +12,7 @@ import os
 import re
 import selectors
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -188,6 +189,15 @@ class TcpPeer:
         self._thread.join(timeout=5)
         if self.conn is not None:
             self.conn.close()
+
+
+@pytest.fixture
+def refused_url() -> Iterator[str]:
+    """A tcp: URL on 127.0.0.1 where connecting is refused: the port is bound but not
+    listening, and held for the test, so no test running beside it can be given that port."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        yield f"tcp:127.0.0.1:{s.getsockname()[1]}"
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ on the vehicle but the link's stream rates and the head servo. Real TCP and subp
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -107,12 +106,8 @@ def test_light_that_does_not_follow_the_head_fails(sitl_server, tmp_path):
     assert statuses(report)["parameters"] in ("ok", "warn")
 
 
-def test_check_without_a_vehicle_fails_the_link_and_skips_the_rest():
-    # a port nobody listens on: bound, not listening, and held so no other test gets it
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-        code, report, out, _ = check(f"tcp:127.0.0.1:{port}")
+def test_check_without_a_vehicle_fails_the_link_and_skips_the_rest(refused_url):
+    code, report, out, _ = check(refused_url)
     assert code == 3
     got = statuses(report)
     assert got["link"] == "fail" and set(list(got.values())[1:]) == {"skipped"}

@@ -185,19 +185,12 @@ def test_wrong_head_servo_function_is_a_clear_preflight_error(sitl_server, tmp_p
     assert not (tmp_path / "qtables.npz").exists()  # nothing learned, nothing written
 
 
-def test_unreachable_vehicle_and_bad_config_are_one_line_errors(tmp_path):
-    import socket
-
-    # bound but not listening: connecting is refused, and no other test's server (tests run
-    # side by side) can be given this port while the socket holds it
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-        proc = subprocess.run(
-            [sys.executable, "-m", "companion", "--connect", f"tcp:127.0.0.1:{port}",
-             "--run-dir", str(tmp_path / "r"), "--qtables", str(tmp_path / "q.npz")],
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+def test_unreachable_vehicle_and_bad_config_are_one_line_errors(tmp_path, refused_url):
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion", "--connect", refused_url,
+         "--run-dir", str(tmp_path / "r"), "--qtables", str(tmp_path / "q.npz")],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
     assert proc.returncode == 3
     assert proc.stderr.count("\n") == 1 and "cannot connect" in proc.stderr
     bad = tmp_path / "bad.toml"

@@ -123,21 +123,15 @@ def test_peer_closing_raises_link_lost(tcp_peer):
     assert lost.value.sending is None  # found by a receive: nothing was being sent
 
 
-def test_unreachable_and_malformed_urls_say_what_was_expected():
+def test_unreachable_and_malformed_urls_say_what_was_expected(refused_url):
     with pytest.raises(LinkError, match="expected tcp:HOST:PORT"):
         open_link("tcp:nohostport")
     with pytest.raises(LinkError, match="expected tcp:HOST:PORT, udpin"):
         open_link("bogus://x")
     with pytest.raises(LinkError, match="integer baud"):
         open_link("/dev/ttyNOPE,fast")
-    import socket
-
-    # bound, not listening: connecting is refused, and the port stays held meanwhile
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-        with pytest.raises(LinkError, match="cannot connect"):
-            open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=2.0)
+    with pytest.raises(LinkError, match="cannot connect"):
+        open_link(refused_url, connect_timeout_s=2.0)
 
 
 def test_signing_outgoing_verifies_at_a_peer_with_the_key(tcp_peer):
