@@ -175,6 +175,22 @@ def _hunger_allowed(agents: dict[str, Agent], percepts: Percepts, ctx: Context) 
     return hunger.allowed(percepts.hunger, ctx.config)
 
 
+def wander_heading(percepts: Percepts, rng: np.random.Generator) -> tuple[int, str]:
+    """Where a rover with no light to seek drives (a sector; Rule I still turns it off
+    walls), and a note for the log: on along its heading, toward a glimmer if two sweeps
+    agree on one, or, when the view has repeated for the whole window, to a random open
+    sector: holding the heading is not getting it anywhere (pressed against something the
+    sonar does not see, a pillar beside the wheels)."""
+    if percepts.rep:
+        turns = [k for k in range(1, N_SECTORS) if percepts.sector_zones[k] > 0]
+        if turns:
+            turn = int(rng.choice(turns))
+            return turn, f"no light seen, view repeats: turn to sector {turn}"
+    if percepts.glimmer is not None:
+        return percepts.glimmer, f"no light seen: glimmer at sector {percepts.glimmer}"
+    return 0, "no light seen: wander"
+
+
 @dataclass
 class _Wander:
     """A goal-seeking choice whose outcome is still open: the rover drove into a view with no
@@ -286,9 +302,10 @@ class PriorityArbiter(Arbiter):
         goal = self._select(agents, "goal", states, ctx, self.open_sectors(percepts, cfg), stuck)
         obstacle = self._select(agents, "obstacle", states, ctx, repeating=stuck)
         wander = not percepts.light_seen and cfg.arbiter.dark_view == "wander"
-        if wander:  # no light to seek: keep the heading, or turn to the clearest sector
-            sector, creep, notes = self.rule_one(0, percepts, cfg)
-            notes = ["no light seen: wander", *notes]
+        if wander:
+            heading, seen = wander_heading(percepts, ctx.rng)
+            sector, creep, notes = self.rule_one(heading, percepts, cfg)
+            notes = [seen, *notes]
         else:
             sector, creep, notes = self.rule_one(goal.action, percepts, cfg)
         speed = 0

@@ -43,6 +43,7 @@ class PriorConfig(Section):
     """Innate initial values laid on the random table: instinct first, learning refines it."""
 
     goal_toward_brightest: NonNegative
+    goal_rank_share: Fraction
     obstacle_per_speed_level: NonNegative
 
 
@@ -146,6 +147,7 @@ class RanksConfig(Section):
 
     dark_margin_counts: NonNegative
     dark_margin_sigmas: NonNegative
+    glimmer_counts: NonNegative
     b1_clearance_edges_cm: tuple[NonNegative, ...]
 
     def __post_init__(self) -> None:

@@ -264,11 +264,13 @@ class HuMAQ:
 
     def _perceive(self, obs: Observation, new_sweep: bool = False) -> Percepts:
         """Percepts of `obs`. `learn` always brings a new sweep; `decide` on the observation
-        that closed the last step reuses it, so that sweep counts once for repetition."""
+        that closed the last step reuses it, so that sweep counts once for repetition (and
+        the sweep perceived before it is the one a glimmer is checked against)."""
         if not new_sweep and self._seen is not None and self._seen[0] == obs:
             return self._seen[1]
         rep = self._tracker.push(max(obs.sweep.light))
-        percepts = perceive(obs, rep, self.config)
+        previous = self._seen[0].sweep if self._seen is not None else None
+        percepts = perceive(obs, rep, self.config, previous)
         self._seen = (obs, percepts)
         return percepts
 
@@ -302,16 +304,19 @@ def innate_prior(name: str, n_states: int, arbiter: Arbiter, config: HumaqConfig
     """The instinct laid on an agent's initial table (defaults.toml [learning.prior]).
 
     Goal-seeking: every state values the rotation toward its brightest sector b1 above the
-    others, so an untrained rover starts as a light follower and learning only has to change
-    the states where following the light fails. Obstacle-avoidance: faster levels start
+    others, then b2 and b3 by a shrinking share, so an untrained rover starts as a light
+    follower that takes the next brightest way when Rule I closes b1, and learning only has
+    to change the states where following the light fails. Obstacle-avoidance: faster levels start
     higher, so the rover drives as fast as Rule II allows until a speed proves costly."""
     prior = config.learning.prior
     values = np.zeros((n_states, arbiter.action_widths()[name]))
     moves = arbiter.column_moves(name)
     if name == "goal" and prior.goal_toward_brightest > 0.0:
-        b1 = np.array([decode_goal_state(split_goal_state(x)[1])[0] for x in range(n_states)])
-        for column, (sector, _) in enumerate(moves):
-            values[:, column] += prior.goal_toward_brightest * (b1 == sector)
+        ranked = np.array([decode_goal_state(split_goal_state(x)[1])[:3] for x in range(n_states)])
+        for rank in range(ranked.shape[1]):
+            value = prior.goal_toward_brightest * prior.goal_rank_share**rank
+            for column, (sector, _) in enumerate(moves):
+                values[:, column] += value * (ranked[:, rank] == sector)
     if name == "obstacle" and prior.obstacle_per_speed_level > 0.0:
         for column, (_, level) in enumerate(moves):
             if level is not None:

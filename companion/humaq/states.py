@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from companion.humaq.config import HumaqConfig
-from companion.humaq.types import N_SECTORS, Observation
+from companion.humaq.types import N_SECTORS, Observation, Sweep
 
 N_RANKED = 3  # the paper keeps the three brightest sectors
 N_ZONES = 5  # Table IV
@@ -75,6 +75,24 @@ def any_lit(light: tuple[float, ...] | list[float], dark_margin: float = 0.0) ->
     """Whether some sector is lit (with no margin every sweep counts as lit: the paper ranks
     every sector)."""
     return dark_margin <= 0.0 or bool(lit_sectors(light, dark_margin).any())
+
+
+def glimmer_sector(sweep: Sweep, previous: Sweep | None, counts: float) -> int | None:
+    """The sector of a faint light that two sweeps agree on, or None.
+
+    In a dark view (no sector above the dark margin) a far lamp may still be the brightest
+    sector, sweep after sweep, where noise is brightest in a new direction each time. So the
+    brightest sector counts when it points where the previous sweep's brightest pointed and
+    the two readings stand above their sweeps' medians by more than `counts` together: two
+    agreeing sweeps halve the noise one sweep is judged against (0 = never)."""
+    if counts <= 0.0 or previous is None:
+        return None
+    here, before = (np.asarray(s.light, dtype=float) for s in (sweep, previous))
+    sector, was = int(np.argmax(here)), int(np.argmax(before))
+    if sector_toward(sweep.heading_deg, previous.heading_deg, was) != sector:
+        return None
+    excess = here[sector] - np.median(here) + before[was] - np.median(before)
+    return sector if excess > counts else None
 
 
 def goal_state(b1: int, b2: int, b3: int, rep: int) -> int:
@@ -189,6 +207,8 @@ class Percepts:
     # some sector reads above the dark margin (always, with the paper's margin of 0): with no
     # lit sector the goal state says nothing about where the goal is
     light_seen: bool = True
+    # with no lit sector: the sector of a faint light two sweeps agree on (glimmer_sector)
+    glimmer: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         """JSON-friendly view for the run log."""
@@ -201,11 +221,15 @@ class Percepts:
             "battery_low": self.battery_low,
             "battery_critical": self.battery_critical,
             "light_seen": self.light_seen,
+            "glimmer": self.glimmer,
         }
 
 
-def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
-    """The three agents' states for `obs`, given its repetition percept."""
+def perceive(
+    obs: Observation, rep: int, config: HumaqConfig, previous: Sweep | None = None
+) -> Percepts:
+    """The three agents' states for `obs`, given its repetition percept and the sweep before
+    it (`previous`, for the glimmer of a dark view)."""
     sweep = obs.sweep
     if len(sweep.range_cm) != N_SECTORS:
         raise ValueError(
@@ -219,6 +243,8 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
     sector_zones = tuple(zone_of(r, edges) for r in sweep.range_cm)
     zones = (sector_zones[ranks[0]], sector_zones[ranks[1]], sector_zones[ranks[2]])
     clearance = zone_of(sweep.range_cm[ranks[0]], config.ranks.b1_clearance_edges_cm)
+    light_seen = any_lit(sweep.light, margin)
+    glimmer = None if light_seen else glimmer_sector(sweep, previous, config.ranks.glimmer_counts)
     return Percepts(
         ranks=ranks,
         rep=rep,
@@ -229,7 +255,8 @@ def perceive(obs: Observation, rep: int, config: HumaqConfig) -> Percepts:
         hunger=hunger_state(obs.battery_low),
         battery_low=obs.battery_low,
         battery_critical=obs.battery_critical,
-        light_seen=any_lit(sweep.light, margin),
+        light_seen=light_seen,
+        glimmer=glimmer,
     )
 
 

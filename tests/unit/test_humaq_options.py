@@ -1,12 +1,18 @@
 """The learner's departures from the paper, each against a configuration that names it: the
-innate prior, Rule I as a mask, the dark-view wander and its delayed (SMDP) credit, the
-potential-based light gain, the clearance classes, the count bonus and the presets."""
+innate prior, Rule I as a mask, the dark-view wander (its glimmer, its turn when the view
+repeats) and its delayed (SMDP) credit, the potential-based light gain, the clearance
+classes, the count bonus and the presets."""
 
 import numpy as np
 import pytest
 
 from companion.humaq.agents import GoalSeekingAgent, QTable, Transition, select_action
-from companion.humaq.arbiters import N_JOINT_ACTIONS, decode_joint_action, make_arbiter
+from companion.humaq.arbiters import (
+    N_JOINT_ACTIONS,
+    decode_joint_action,
+    make_arbiter,
+    wander_heading,
+)
 from companion.humaq.config import (
     HumaqConfigError,
     load_humaq_config,
@@ -17,6 +23,8 @@ from companion.humaq.learner import HuMAQ, innate_prior
 from companion.humaq.states import (
     N_GOAL_STATES,
     decode_goal_state,
+    glimmer_sector,
+    goal_state,
     n_goal_states,
     perceive,
     split_goal_state,
@@ -100,6 +108,19 @@ def test_obstacle_prior_rises_with_the_speed_level_and_joint_tables_get_both():
         assert joint[5, a] == (10.0 if move is not None and move[0] == b1 else 0.0)
 
 
+def test_goal_prior_gives_b2_and_b3_a_shrinking_share_so_a_closed_b1_goes_to_b2():
+    config = cfg(
+        learning={"prior": {"goal_toward_brightest": 10.0, "goal_rank_share": 0.5}},
+        arbiter={"rule_one": "mask"},
+    )
+    prior = innate_prior("goal", N_GOAL_STATES, make_arbiter("priority"), config)
+    state = goal_state(3, 6, 1, 0)
+    assert (prior[state, 3], prior[state, 6], prior[state, 1]) == (10.0, 5.0, 2.5)
+    assert prior[state].sum() == 17.5
+    pillar = tuple(20.0 if k == 3 else 255.0 for k in range(8))  # b1 = sector 3 in zone 0
+    assert policy(config).decide(obs(range_cm=pillar)).sector == 6  # b2, as phototaxis would
+
+
 def test_prior_draws_nothing_from_the_generator():
     plain, primed = cfg(), cfg(learning={"prior": {"goal_toward_brightest": 10.0}})
     a, b = policy(plain, 4), policy(primed, 4)
@@ -156,6 +177,44 @@ def test_a_dark_view_wanders_straight_and_does_not_update_the_goal_agent():
     assert d.sector == 0 and "no light seen: wander" in d.info["actions"]["notes"]
     rec = p.learn(obs(DARK), reached_goal=False)
     assert "goal" not in rec.q_changes and "obstacle" in rec.q_changes
+
+
+# the far lamp at night in sector 4, under a 6-count margin on its own (1-count noise)
+NIGHT = (3.0, 3.0, 3.0, 4.0, 9.0, 4.0, 3.0, 2.0)
+NIGHT_AGAIN = (2.0, 4.0, 2.0, 4.0, 7.0, 2.0, 2.0, 1.0)
+GLIMMER = {"ranks": {"dark_margin_counts": 6.0, "glimmer_counts": 6.0}}
+
+
+def test_a_glimmer_is_the_brightest_sector_two_sweeps_agree_on():
+    def sweep(light, heading=0.0):
+        return Sweep(tuple(light), (255.0,) * 8, heading, 0.0)
+
+    assert glimmer_sector(sweep(NIGHT_AGAIN), sweep(NIGHT), 6.0) == 4  # 5 + 6 counts over
+    assert glimmer_sector(sweep(NIGHT_AGAIN), sweep(NIGHT), 12.0) is None  # too faint
+    assert glimmer_sector(sweep(NIGHT_AGAIN), sweep(NIGHT), 0.0) is None  # off
+    assert glimmer_sector(sweep(NIGHT_AGAIN), None, 6.0) is None  # the run's first sweep
+    # the rover turned 180 degrees between the sweeps: the lamp is now dead ahead
+    ahead = NIGHT_AGAIN[4:] + NIGHT_AGAIN[:4]
+    assert glimmer_sector(sweep(ahead, 0.0), sweep(NIGHT, 180.0), 6.0) == 0
+    # noise brightest in a new direction each sweep: no glimmer
+    assert glimmer_sector(sweep(NIGHT_AGAIN[::-1]), sweep(NIGHT), 6.0) is None
+
+
+def test_the_wander_turns_to_a_glimmer_and_to_an_open_sector_when_the_view_repeats():
+    config = cfg(**GLIMMER, arbiter={"dark_view": "wander"})
+    p = policy(config)
+    first = p.decide(obs(NIGHT))  # one sweep: nothing to agree with yet
+    assert first.sector == 0 and "no light seen: wander" in first.info["actions"]["notes"]
+    p.learn(obs(NIGHT_AGAIN), reached_goal=False)
+    second = p.decide(obs(NIGHT_AGAIN))
+    assert second.sector == 4
+    assert "no light seen: glimmer at sector 4" in second.info["actions"]["notes"]
+    rng = np.random.default_rng(0)
+    repeating = perceive(obs(DARK), 1, config)
+    turns = {wander_heading(repeating, rng)[0] for _ in range(50)}
+    assert turns == set(range(1, 8))  # never on along the heading that is getting nowhere
+    walled = perceive(obs(DARK, (255.0,) + (20.0,) * 7), 1, config)
+    assert wander_heading(walled, rng) == (0, "no light seen: wander")  # nowhere else to go
 
 
 def test_a_choice_into_the_dark_is_credited_when_light_is_seen_again():
