@@ -44,6 +44,7 @@ class PriorConfig(Section):
 
     goal_toward_brightest: NonNegative
     goal_rank_share: Fraction
+    goal_repeating_b1_share: Fraction
     obstacle_per_speed_level: NonNegative
 
 

@@ -312,9 +312,12 @@ def innate_prior(name: str, n_states: int, arbiter: Arbiter, config: HumaqConfig
     values = np.zeros((n_states, arbiter.action_widths()[name]))
     moves = arbiter.column_moves(name)
     if name == "goal" and prior.goal_toward_brightest > 0.0:
-        ranked = np.array([decode_goal_state(split_goal_state(x)[1])[:3] for x in range(n_states)])
+        decoded = np.array([decode_goal_state(split_goal_state(x)[1]) for x in range(n_states)])
+        ranked, repeating = decoded[:, :3], decoded[:, 3] == 1
         for rank in range(ranked.shape[1]):
-            value = prior.goal_toward_brightest * prior.goal_rank_share**rank
+            value = np.full(n_states, prior.goal_toward_brightest * prior.goal_rank_share**rank)
+            if rank == 0:
+                value[repeating] *= prior.goal_repeating_b1_share
             for column, (sector, _) in enumerate(moves):
                 values[:, column] += value * (ranked[:, rank] == sector)
     if name == "obstacle" and prior.obstacle_per_speed_level > 0.0:

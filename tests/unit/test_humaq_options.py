@@ -110,13 +110,21 @@ def test_obstacle_prior_rises_with_the_speed_level_and_joint_tables_get_both():
 
 def test_goal_prior_gives_b2_and_b3_a_shrinking_share_so_a_closed_b1_goes_to_b2():
     config = cfg(
-        learning={"prior": {"goal_toward_brightest": 10.0, "goal_rank_share": 0.5}},
+        learning={
+            "prior": {
+                "goal_toward_brightest": 10.0,
+                "goal_rank_share": 0.5,
+                "goal_repeating_b1_share": 0.0,
+            }
+        },
         arbiter={"rule_one": "mask"},
     )
     prior = innate_prior("goal", N_GOAL_STATES, make_arbiter("priority"), config)
     state = goal_state(3, 6, 1, 0)
     assert (prior[state, 3], prior[state, 6], prior[state, 1]) == (10.0, 5.0, 2.5)
     assert prior[state].sum() == 17.5
+    repeating = goal_state(3, 6, 1, 1)  # the view repeats: following b1 got nowhere
+    assert (prior[repeating, 3], prior[repeating, 6]) == (0.0, 5.0)
     pillar = tuple(20.0 if k == 3 else 255.0 for k in range(8))  # b1 = sector 3 in zone 0
     assert policy(config).decide(obs(range_cm=pillar)).sector == 6  # b2, as phototaxis would
 
