@@ -175,13 +175,15 @@ def _hunger_allowed(agents: dict[str, Agent], percepts: Percepts, ctx: Context) 
     return hunger.allowed(percepts.hunger, ctx.config)
 
 
-def wander_heading(percepts: Percepts, rng: np.random.Generator) -> tuple[int, str]:
+def wander_heading(
+    percepts: Percepts, rng: np.random.Generator, repeat_turn: bool = True
+) -> tuple[int, str]:
     """Where a rover with no light to seek drives (a sector; Rule I still turns it off
     walls), and a note for the log: on along its heading, toward a glimmer if two sweeps
-    agree on one, or, when the view has repeated for the whole window, to a random open
-    sector: holding the heading is not getting it anywhere (pressed against something the
-    sonar does not see, a pillar beside the wheels)."""
-    if percepts.rep:
+    agree on one, or, with `repeat_turn`, when the view has repeated for the whole window,
+    to a random open sector: holding the heading is not getting it anywhere (pressed against
+    something the sonar does not see, a pillar beside the wheels)."""
+    if repeat_turn and percepts.rep:
         turns = [k for k in range(1, N_SECTORS) if percepts.sector_zones[k] > 0]
         if turns:
             turn = int(rng.choice(turns))
@@ -303,7 +305,7 @@ class PriorityArbiter(Arbiter):
         obstacle = self._select(agents, "obstacle", states, ctx, repeating=stuck)
         wander = not percepts.light_seen and cfg.arbiter.dark_view == "wander"
         if wander:
-            heading, seen = wander_heading(percepts, ctx.rng)
+            heading, seen = wander_heading(percepts, ctx.rng, cfg.arbiter.dark_repeat_turn)
             sector, creep, notes = self.rule_one(heading, percepts, cfg)
             notes = [seen, *notes]
         else:

@@ -104,6 +104,7 @@ class ArbiterConfig(Section):
     all_blocked: Literal["stand_still", "clearest"]
     rule_one: Literal["fallback", "mask"]
     dark_view: Literal["learn", "wander"]
+    dark_repeat_turn: bool
     w_learning_rate: Fraction
 
 

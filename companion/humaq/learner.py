@@ -306,8 +306,10 @@ def innate_prior(name: str, n_states: int, arbiter: Arbiter, config: HumaqConfig
     Goal-seeking: every state values the rotation toward its brightest sector b1 above the
     others, then b2 and b3 by a shrinking share, so an untrained rover starts as a light
     follower that takes the next brightest way when Rule I closes b1, and learning only has
-    to change the states where following the light fails. Obstacle-avoidance: faster levels start
-    higher, so the rover drives as fast as Rule II allows until a speed proves costly."""
+    to change the states where following the light fails. Where the view repeats, b1 keeps
+    only `goal_repeating_b1_share` of its value: following it got the rover nowhere.
+    Obstacle-avoidance: faster levels start higher, so the rover drives as fast as Rule II
+    allows until a speed proves costly."""
     prior = config.learning.prior
     values = np.zeros((n_states, arbiter.action_widths()[name]))
     moves = arbiter.column_moves(name)

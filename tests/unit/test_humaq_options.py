@@ -66,6 +66,8 @@ def test_presets_are_default_and_paper_and_the_config_names_its_preset():
     assert paper.preset == "paper"
     assert paper.learning.prior.goal_toward_brightest == 0.0
     assert paper.rewards.light_gain == "moved_direction"
+    assert paper.ranks.glimmer_counts == 0.0 and not paper.arbiter.dark_repeat_turn
+    assert paper.learning.prior.goal_rank_share == 0.0
     assert paper.arbiter.all_blocked == "stand_still" and paper.arbiter.rule_one == "fallback"
 
 
@@ -204,25 +206,48 @@ def test_a_glimmer_is_the_brightest_sector_two_sweeps_agree_on():
     # the rover turned 180 degrees between the sweeps: the lamp is now dead ahead
     ahead = NIGHT_AGAIN[4:] + NIGHT_AGAIN[:4]
     assert glimmer_sector(sweep(ahead, 0.0), sweep(NIGHT, 180.0), 6.0) == 0
+    # turned 90 degrees clockwise: the lamp, behind at first, is now off the right beam (2)
+    right = NIGHT_AGAIN[2:] + NIGHT_AGAIN[:2]
+    assert right.index(max(right)) == 2
+    assert glimmer_sector(sweep(right, 270.0), sweep(NIGHT, 180.0), 6.0) == 2
+    assert glimmer_sector(sweep(right, 90.0), sweep(NIGHT, 180.0), 6.0) is None  # other way
     # noise brightest in a new direction each sweep: no glimmer
     assert glimmer_sector(sweep(NIGHT_AGAIN[::-1]), sweep(NIGHT), 6.0) is None
 
 
-def test_the_wander_turns_to_a_glimmer_and_to_an_open_sector_when_the_view_repeats():
+def test_the_wander_turns_to_a_glimmer_against_the_sweep_before_and_leaves_the_goal_open():
     config = cfg(**GLIMMER, arbiter={"dark_view": "wander"})
     p = policy(config)
     first = p.decide(obs(NIGHT))  # one sweep: nothing to agree with yet
     assert first.sector == 0 and "no light seen: wander" in first.info["actions"]["notes"]
-    p.learn(obs(NIGHT_AGAIN), reached_goal=False)
-    second = p.decide(obs(NIGHT_AGAIN))
+    rec = p.learn(obs(NIGHT_AGAIN), reached_goal=False)
+    assert "goal" not in rec.q_changes  # the wander is not the goal agent's choice
+    second = p.decide(obs(NIGHT_AGAIN))  # the sweep that closed the step, against NIGHT
     assert second.sector == 4
     assert "no light seen: glimmer at sector 4" in second.info["actions"]["notes"]
+    # a sweep whose brightest sector disagrees with the one before: no glimmer, although it
+    # would be one against itself
+    elsewhere = (2.0, 4.0, 9.0, 4.0, 3.0, 2.0, 2.0, 1.0)
+    p.learn(obs(elsewhere), reached_goal=False)
+    third = p.decide(obs(elsewhere))
+    assert third.sector == 0 and third.info["percepts"]["glimmer"] is None
+
+
+def test_a_dark_view_that_repeats_turns_the_wander_to_a_random_open_sector():
+    config = cfg(**GLIMMER, arbiter={"dark_view": "wander", "dark_repeat_turn": True})
     rng = np.random.default_rng(0)
     repeating = perceive(obs(DARK), 1, config)
     turns = {wander_heading(repeating, rng)[0] for _ in range(50)}
     assert turns == set(range(1, 8))  # never on along the heading that is getting nowhere
     walled = perceive(obs(DARK, (255.0,) + (20.0,) * 7), 1, config)
     assert wander_heading(walled, rng) == (0, "no light seen: wander")  # nowhere else to go
+    assert wander_heading(repeating, rng, repeat_turn=False)[0] == 0
+    p = policy(config)  # through the repetition tracker: the fifth same sweep turns the rover
+    sectors = []
+    for _ in range(5):
+        sectors.append(p.decide(obs(DARK)).sector)
+        p.learn(obs(DARK), reached_goal=False)
+    assert sectors[:4] == [0, 0, 0, 0] and sectors[4] != 0
 
 
 def test_a_choice_into_the_dark_is_credited_when_light_is_seen_again():
@@ -337,6 +362,21 @@ def test_replay_gives_a_key_a_default_record_lacks_its_value_from_before_the_key
     rebuilt = load_humaq_config(_with_preset(recorded))
     assert rebuilt.preset == "default" and rebuilt.arbiter.rule_one == "mask"
     assert rebuilt.learning.replay_passes == 0  # the run did not replay its episode
+
+
+def test_replay_rebuilds_a_default_run_from_before_the_glimmer_without_it():
+    from mission.replay.policy import _with_preset
+
+    recorded = load_humaq_config().to_dict()
+    del recorded["ranks"]["glimmer_counts"]
+    del recorded["arbiter"]["dark_repeat_turn"]
+    for key in ("goal_rank_share", "goal_repeating_b1_share"):
+        del recorded["learning"]["prior"][key]
+    rebuilt = load_humaq_config(_with_preset(recorded))
+    assert rebuilt.arbiter.dark_view == "wander"  # the wander it had, as it was then
+    assert rebuilt.ranks.glimmer_counts == 0.0 and not rebuilt.arbiter.dark_repeat_turn
+    prior = rebuilt.learning.prior
+    assert (prior.goal_rank_share, prior.goal_repeating_b1_share) == (0.0, 1.0)
 
 
 def test_the_dark_margin_follows_the_sweeps_own_noise():
