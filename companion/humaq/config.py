@@ -27,16 +27,20 @@ class HumaqConfigError(tomlconf.ConfigError):
     """A [humaq] configuration value is missing, unknown, of the wrong type or out of range."""
 
 
-class InitOffsetConfig(Section):
+class PerAgent(Section):
+    """A table with one value per agent (its keys are the agents' names)."""
+
+    def of(self, agent: str) -> float:
+        """The value of agent `agent` ("goal", "obstacle" or "hunger")."""
+        return float(getattr(self, agent))
+
+
+class InitOffsetConfig(PerAgent):
     """Per-agent shift of the initial random table (optimistic initial values)."""
 
     goal: float
     obstacle: float
     hunger: float
-
-    def of(self, agent: str) -> float:
-        """The offset of agent `agent` ("goal", "obstacle" or "hunger")."""
-        return float(getattr(self, agent))
 
 
 class PriorConfig(Section):
@@ -108,7 +112,7 @@ class ArbiterConfig(Section):
     w_learning_rate: Fraction
 
 
-class WeightsConfig(Section):
+class WeightsConfig(PerAgent):
     """Eq. 4 weights of the agents' rewards in Case II."""
 
     goal: Fraction
@@ -119,10 +123,6 @@ class WeightsConfig(Section):
         weights = (self.goal, self.obstacle, self.hunger)
         eq4 = "goal + obstacle + hunger = 1 (eq. 4)"
         check(math.isclose(sum(weights), 1.0, abs_tol=1e-9), "", eq4, weights)
-
-    def of(self, agent: str) -> float:
-        """The weight of agent `agent` ("goal", "obstacle" or "hunger")."""
-        return float(getattr(self, agent))
 
 
 class RewardsConfig(Section):
