@@ -21,6 +21,7 @@ from companion.humaq.agents import AGENT_NAMES, AGENT_TYPES, Agent, QTable, Tran
 from companion.humaq.arbiters import Arbiter, Arbitration, Context, Learned, make_arbiter
 from companion.humaq.config import HumaqConfig
 from companion.humaq.states import (
+    N_RANKED,
     Percepts,
     RepetitionTracker,
     decode_goal_state,
@@ -315,13 +316,13 @@ def innate_prior(name: str, n_states: int, arbiter: Arbiter, config: HumaqConfig
     moves = arbiter.column_moves(name)
     if name == "goal" and prior.goal_toward_brightest > 0.0:
         decoded = np.array([decode_goal_state(split_goal_state(x)[1]) for x in range(n_states)])
-        ranked, repeating = decoded[:, :3], decoded[:, 3] == 1
-        for rank in range(ranked.shape[1]):
-            value = np.full(n_states, prior.goal_toward_brightest * prior.goal_rank_share**rank)
-            if rank == 0:
-                value[repeating] *= prior.goal_repeating_b1_share
-            for column, (sector, _) in enumerate(moves):
-                values[:, column] += value * (ranked[:, rank] == sector)
+        ranked, repeating = decoded[:, :N_RANKED], decoded[:, N_RANKED] == 1
+        # worth[x, k]: the prior of the rotation toward state x's k-th brightest sector
+        shares = prior.goal_rank_share ** np.arange(N_RANKED)
+        worth = np.tile(prior.goal_toward_brightest * shares, (n_states, 1))
+        worth[repeating, 0] *= prior.goal_repeating_b1_share
+        for column, (sector, _) in enumerate(moves):
+            values[:, column] += (worth * (ranked == sector)).sum(axis=1)
     if name == "obstacle" and prior.obstacle_per_speed_level > 0.0:
         for column, (_, level) in enumerate(moves):
             if level is not None:
