@@ -97,6 +97,7 @@ class HeadConfig(Section):
     settle_s: float
     sample_timeout_s: float
     alternate: bool
+    start_sweeps: Annotated[int, Meta(ge=1)]
 
 
 class BatteryConfig(Section):

@@ -196,6 +196,8 @@ class _Run:
         if not self.started:
             self.policy.begin_run(cfg.run.run_index)
             self.started = True
+            for _ in range(cfg.head.start_sweeps - 1):
+                self.policy.look(self.observe())
             obs = self.observe()
         else:
             # Resumed after a link loss: a fresh sweep closes the step that was under way

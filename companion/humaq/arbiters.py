@@ -176,20 +176,26 @@ def _hunger_allowed(agents: dict[str, Agent], percepts: Percepts, ctx: Context) 
 
 
 def wander_heading(
-    percepts: Percepts, rng: np.random.Generator, repeat_turn: bool = True
+    percepts: Percepts,
+    rng: np.random.Generator,
+    repeat_turn: bool = True,
+    glimmer_first: bool = True,
 ) -> tuple[int, str]:
     """Where a rover with no light to seek drives (a sector; Rule I still turns it off
     walls), and a note for the log: on along its heading, toward a glimmer if two sweeps
     agree on one, or, with `repeat_turn`, when the view has repeated for the whole window,
     to a random open sector: holding the heading is not getting it anywhere (pressed against
-    something the sonar does not see, a pillar beside the wheels)."""
-    if repeat_turn and percepts.rep:
+    something the sonar does not see, a pillar beside the wheels). With `glimmer_first` a
+    glimmer wins over that turn: a faint far lamp's reading "repeats" while the rover closes
+    in on it."""
+    glimmer = percepts.glimmer
+    if repeat_turn and percepts.rep and not (glimmer_first and glimmer is not None):
         turns = [k for k in range(1, N_SECTORS) if percepts.sector_zones[k] > 0]
         if turns:
             turn = int(rng.choice(turns))
             return turn, f"no light seen, view repeats: turn to sector {turn}"
-    if percepts.glimmer is not None:
-        return percepts.glimmer, f"no light seen: glimmer at sector {percepts.glimmer}"
+    if glimmer is not None:
+        return glimmer, f"no light seen: glimmer at sector {glimmer}"
     return 0, "no light seen: wander"
 
 
@@ -305,7 +311,10 @@ class PriorityArbiter(Arbiter):
         obstacle = self._select(agents, "obstacle", states, ctx, repeating=stuck)
         wander = not percepts.light_seen and cfg.arbiter.dark_view == "wander"
         if wander:
-            heading, seen = wander_heading(percepts, ctx.rng, cfg.arbiter.dark_repeat_turn)
+            arbiter = cfg.arbiter
+            heading, seen = wander_heading(
+                percepts, ctx.rng, arbiter.dark_repeat_turn, arbiter.glimmer_before_turn
+            )
             sector, creep, notes = self.rule_one(heading, percepts, cfg)
             notes = [seen, *notes]
         else:

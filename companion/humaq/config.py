@@ -109,6 +109,7 @@ class ArbiterConfig(Section):
     rule_one: Literal["fallback", "mask"]
     dark_view: Literal["learn", "wander"]
     dark_repeat_turn: bool
+    glimmer_before_turn: bool
     w_learning_rate: Fraction
 
 

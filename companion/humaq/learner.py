@@ -104,6 +104,12 @@ class HuMAQ:
         self._update_index = 0
         self.arbiter.begin_run()
 
+    def look(self, obs: Observation) -> None:
+        """An earlier sweep of the run's first view: the one a glimmer in the first decision
+        is checked against (it does not count for repetition, which the rover's moves
+        measure)."""
+        self._seen = (obs, perceive(obs, 0, self.config))
+
     def decide(self, obs: Observation) -> Decision:
         """The refined action for `obs`; the step stays open until `learn`."""
         if self._run_index is None:

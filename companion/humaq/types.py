@@ -62,6 +62,10 @@ class Policy(Protocol):
     def begin_run(self, run_index: int) -> None:
         """A new run starts (exploration schedules decay across runs)."""
 
+    def look(self, obs: Observation) -> None:
+        """A sweep taken before the run's first decision (`head.start_sweeps`): seen, not
+        acted on."""
+
     def decide(self, obs: Observation) -> Decision:
         """Choose the action for `obs` (may use the policy's seeded generator)."""
 

@@ -120,6 +120,9 @@ class BaselinePolicy:
             self._last = (obs, perceive(obs, rep, self.config))
         return self._last[1]
 
+    def look(self, obs: Observation) -> None:
+        """Baselines perceive each sweep on its own: an earlier one changes nothing."""
+
     def decide(self, obs: Observation) -> Decision:
         percepts = self._percepts(obs)
         if percepts.battery_critical or (percepts.battery_low and not self.learns_shutdown):

@@ -7,6 +7,7 @@ config is a clear `ReplayError` naming the file, never a silent fresh start.
 from __future__ import annotations
 
 import json
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,11 +45,30 @@ def load_tables(path: Path) -> dict[str, Any]:
         raise ReplayError(str(exc)) from None
 
 
-def _config(path: Path) -> CompanionConfig:
+# Companion keys added since runs were first recorded, with the value a record that lacks
+# them ran with (the behaviour before the key existed).
+KEYS_BEFORE_THEY_EXISTED = {("head", "start_sweeps"): 1}
+
+
+def _config(path: Path, overrides: dict[str, Any] | None = None) -> CompanionConfig:
     try:
-        return load_config(path)
+        return load_config(path, overrides)
     except ConfigError as exc:
         raise ReplayError(str(exc)) from None
+
+
+def _recorded_config(path: Path) -> CompanionConfig:
+    """A run directory's config.toml (every key the companion had), keys it predates set as
+    its run had them."""
+    try:
+        recorded = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
+        raise ReplayError(f"{path}: not a readable TOML file: {exc}") from None
+    missing: dict[str, Any] = {}
+    for (table, key), value in KEYS_BEFORE_THEY_EXISTED.items():
+        if key not in recorded.get(table, {}):
+            missing.setdefault(table, {})[key] = value
+    return _config(path, missing)
 
 
 def resolve_inputs(
@@ -75,7 +95,7 @@ def resolve_inputs(
         tlog=src / TLOG_NAME,
         run_dir=src,
         run_json=read("run.json", _read_json, {}),
-        config=read("config.toml", _config),
+        config=read("config.toml", _recorded_config),
         initial_state=read("qtables_initial.npz", load_tables),
         final_state=read("qtables_final.npz", load_tables),
         recorded_updates=read("updates.jsonl", _read_updates, []),

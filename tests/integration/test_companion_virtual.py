@@ -147,6 +147,7 @@ def test_without_look_ahead_sweeps_alternate_through_the_run(tmp_path):
     run_mission(link, cfg, policy(cfg))
     pwms = [int(f[5]) for t, f in cap.sent if t == "COMMAND_LONG" and f[2] == 183]
     cal = list(cfg.head.pwm_us)
-    # the head is parked at sector 0 before taking control, then 4 sweeps (3 updates) that
-    # never swing back idle
-    assert pwms == [cal[0]] + (cal + cal[::-1]) * 2
+    # the head is parked at sector 0 before taking control, then the look sweep
+    # (head.start_sweeps) and 4 sweeps (3 updates), never swinging back idle
+    assert cfg.head.start_sweeps == 2
+    assert pwms == [cal[0]] + cal + (cal[::-1] + cal) * 2

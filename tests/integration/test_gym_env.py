@@ -212,7 +212,7 @@ def test_mission_file_update_limit_truncates(tmp_path):
 
 def test_mission_time_limit_truncates_mid_update(tmp_path):
     # the simulator's clock since boot, as campaigns count it: bring-up and a few updates
-    env = _make(mission=_short_mission(tmp_path, "max_time_s = 1800.0", "max_time_s = 20.0"))
+    env = _make(mission=_short_mission(tmp_path, "max_time_s = 1800.0", "max_time_s = 22.0"))
     try:
         before, _ = env.reset(seed=1)
         for _ in range(10):
@@ -227,7 +227,7 @@ def test_mission_time_limit_truncates_mid_update(tmp_path):
     # stopped inside the update: nothing closed it, so no reward and the last sweep again
     assert not info["update_closed"] and reward == 0.0
     np.testing.assert_array_equal(obs["sensors"], before["sensors"])
-    assert env.unwrapped.sim_clock_s >= 20.0
+    assert env.unwrapped.sim_clock_s >= 22.0
 
 
 def test_async_vector_env_of_two_matches_single_envs():

@@ -29,13 +29,16 @@ UPDATES = 5
 SEED = 7
 
 
-def record_in_process(run_dir: Path, *, seed: int = SEED, updates: int = UPDATES) -> Path:
+def record_in_process(
+    run_dir: Path, *, seed: int = SEED, updates: int = UPDATES, head: dict | None = None
+) -> Path:
     """One companion run against the in-process simulator, recorded like `humaq companion`."""
     mission = load_mission(MISSION)
     cfg = with_overrides(
         load_config(),
         {"run": {"seed": seed, "max_updates": updates},
          "goal": {"light_threshold": mission.goal.light_threshold},
+         "head": head or {},
          # the paper preset: its untrained rover explores by softmax and is far from the
          # lamp for all the updates, so other tables and seeds decide differently (what-if)
          "humaq": {"preset": "paper"}},
@@ -156,6 +159,21 @@ def test_altered_log_reports_mismatches_with_the_update_number(virtual_run, tmp_
     assert light[0].recorded == recorded[k - 1]["sweep"]["light"]
     assert light[0].replayed != light[0].recorded
     assert result.tables_identical is False
+
+
+def test_a_record_from_before_the_look_sweep_replays_with_none(tmp_path):
+    """A config.toml written before head.start_sweeps existed ran one sweep before its first
+    decision: replay rebuilds it so, and stays exact."""
+    run = record_in_process(tmp_path / "run", head={"start_sweeps": 1})
+    config = run / "config.toml"
+    lines = config.read_text().splitlines(keepends=True)
+    config.write_text("".join(line for line in lines if not line.startswith("start_sweeps")))
+    result = replay_path(run, verify=True)
+    assert result.mismatches == [] and result.tables_identical is True
+    # the same record claiming today's default look sweep no longer matches its log
+    config.write_text("".join(line.replace("= 1", "= 2") if line.startswith("start_sweeps")
+                              else line for line in lines))  # fmt: skip
+    assert replay_path(run, verify=True).mismatches
 
 
 def test_what_if_other_tables_and_same_tables(virtual_run, tmp_path):
@@ -377,6 +395,7 @@ def test_reconnected_run_replays_across_the_link_loss(tmp_path):
     cfg = with_overrides(
         load_config(),
         {"run": {"seed": SEED, "max_updates": 6},
+         "head": {"start_sweeps": 1},  # so that this seed's run lasts past its link loss
          "goal": {"light_threshold": mission.goal.light_threshold},
          "watchdog": {"stall_timeout_s": 0.0},
          "link": {"reconnect": {"backoff_initial_s": 0.01}}},

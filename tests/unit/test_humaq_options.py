@@ -233,6 +233,31 @@ def test_the_wander_turns_to_a_glimmer_against_the_sweep_before_and_leaves_the_g
     assert third.sector == 0 and third.info["percepts"]["glimmer"] is None
 
 
+def test_a_sweep_looked_at_before_the_first_decision_confirms_a_glimmer_at_once():
+    config = cfg(**GLIMMER, arbiter={"dark_view": "wander"})
+    p = policy(config)
+    p.look(obs(NIGHT))  # head.start_sweeps = 2: the controller's earlier sweep
+    first = p.decide(obs(NIGHT_AGAIN))
+    assert first.sector == 4 and first.info["percepts"]["glimmer"] == 4
+    assert first.info["percepts"]["rep"] == 0  # looking is not a move: repetition waits
+    p.learn(obs(NIGHT_AGAIN), reached_goal=False)
+    p.end_run()
+    p.begin_run(1)  # a new run forgets the last one's sweeps
+    assert p.decide(obs(NIGHT_AGAIN)).sector == 0
+
+
+def test_a_glimmer_wins_over_the_repeating_view_turn_unless_told_otherwise():
+    config = cfg(**GLIMMER, arbiter={"dark_view": "wander", "dark_repeat_turn": True})
+    repeating = perceive(obs(NIGHT_AGAIN), 1, config, obs(NIGHT).sweep)
+    assert repeating.glimmer == 4 and repeating.rep == 1
+    rng = np.random.default_rng(0)
+    assert wander_heading(repeating, rng) == (4, "no light seen: glimmer at sector 4")
+    turns = {wander_heading(repeating, rng, glimmer_first=False)[0] for _ in range(50)}
+    assert turns == set(range(1, 8))  # the turn first: the glimmer is ignored
+    assert load_humaq_config().arbiter.glimmer_before_turn
+    assert not load_humaq_config(PAPER).arbiter.glimmer_before_turn
+
+
 def test_a_dark_view_that_repeats_turns_the_wander_to_a_random_open_sector():
     config = cfg(**GLIMMER, arbiter={"dark_view": "wander", "dark_repeat_turn": True})
     rng = np.random.default_rng(0)
@@ -370,11 +395,13 @@ def test_replay_rebuilds_a_default_run_from_before_the_glimmer_without_it():
     recorded = load_humaq_config().to_dict()
     del recorded["ranks"]["glimmer_counts"]
     del recorded["arbiter"]["dark_repeat_turn"]
+    del recorded["arbiter"]["glimmer_before_turn"]
     for key in ("goal_rank_share", "goal_repeating_b1_share"):
         del recorded["learning"]["prior"][key]
     rebuilt = load_humaq_config(_with_preset(recorded))
     assert rebuilt.arbiter.dark_view == "wander"  # the wander it had, as it was then
     assert rebuilt.ranks.glimmer_counts == 0.0 and not rebuilt.arbiter.dark_repeat_turn
+    assert not rebuilt.arbiter.glimmer_before_turn
     prior = rebuilt.learning.prior
     assert (prior.goal_rank_share, prior.goal_repeating_b1_share) == (0.0, 1.0)
 
