@@ -180,23 +180,23 @@ def wander_heading(
     rng: np.random.Generator,
     repeat_turn: bool = True,
     glimmer_first: bool = True,
-) -> tuple[int, str]:
+) -> tuple[int, str, bool]:
     """Where a rover with no light to seek drives (a sector; Rule I still turns it off
-    walls), and a note for the log: on along its heading, toward a glimmer if two sweeps
-    agree on one, or, with `repeat_turn`, when the view has repeated for the whole window,
-    to a random open sector: holding the heading is not getting it anywhere (pressed against
-    something the sonar does not see, a pillar beside the wheels). With `glimmer_first` a
-    glimmer wins over that turn: a faint far lamp's reading "repeats" while the rover closes
-    in on it."""
+    walls), a note for the log and whether it is a turn: on along its heading, toward a
+    glimmer if two sweeps agree on one, or, with `repeat_turn`, when the view has repeated
+    for the whole window, to a random open sector: holding the heading is not getting it
+    anywhere (pressed against something the sonar does not see, a pillar beside the
+    wheels). With `glimmer_first` a glimmer wins over that turn: a faint far lamp's reading
+    "repeats" while the rover closes in on it."""
     glimmer = percepts.glimmer
     if repeat_turn and percepts.rep and not (glimmer_first and glimmer is not None):
         turns = [k for k in range(1, N_SECTORS) if percepts.sector_zones[k] > 0]
         if turns:
             turn = int(rng.choice(turns))
-            return turn, f"no light seen, view repeats: turn to sector {turn}"
+            return turn, f"no light seen, view repeats: turn to sector {turn}", True
     if glimmer is not None:
-        return glimmer, f"no light seen: glimmer at sector {glimmer}"
-    return 0, "no light seen: wander"
+        return glimmer, f"no light seen: glimmer at sector {glimmer}", False
+    return 0, "no light seen: wander", False
 
 
 @dataclass
@@ -261,10 +261,14 @@ class PriorityArbiter(Arbiter):
     def __init__(self) -> None:
         self._wander: _Wander | None = None
         self._episode: list[_GoalUpdate] = []  # this run's goal updates, for end-of-run replay
+        self._decisions = 0  # this run's
+        self._last_turn: int | None = None  # the decision of the wander's last turn, this run
 
     def begin_run(self) -> None:
         self._wander = None
         self._episode = []
+        self._decisions = 0
+        self._last_turn = None
 
     def end_run(self, agents: dict[str, Agent], ctx: Context) -> None:
         """Backward replay (`learning.replay_passes`): the run's goal updates again, newest
@@ -306,15 +310,17 @@ class PriorityArbiter(Arbiter):
                 states=states,
                 notes=["hunger: shut down"],
             )
+        self._decisions += 1
         stuck = bool(percepts.rep)
         goal = self._select(agents, "goal", states, ctx, self.open_sectors(percepts, cfg), stuck)
         obstacle = self._select(agents, "obstacle", states, ctx, repeating=stuck)
         wander = not percepts.light_seen and cfg.arbiter.dark_view == "wander"
         if wander:
-            arbiter = cfg.arbiter
-            heading, seen = wander_heading(
-                percepts, ctx.rng, arbiter.dark_repeat_turn, arbiter.glimmer_before_turn
+            heading, seen, turned = wander_heading(
+                percepts, ctx.rng, self._may_turn(cfg), cfg.arbiter.glimmer_before_turn
             )
+            if turned:
+                self._last_turn = self._decisions
             sector, creep, notes = self.rule_one(heading, percepts, cfg)
             notes = [seen, *notes]
         else:
@@ -341,6 +347,18 @@ class PriorityArbiter(Arbiter):
             notes=notes,
         )
 
+    def _may_turn(self, config: HumaqConfig) -> bool:
+        """The wander's repeating-view turn is on and, with `dark_turn_hold`, more than a
+        repetition window of decisions has passed since its last turn in this run: run and
+        tumble, as a bacterium searches, where turning at every update would be a random walk
+        that goes nowhere in a dark region whose every view repeats."""
+        arbiter = config.arbiter
+        if not arbiter.dark_turn_hold or self._last_turn is None:
+            return arbiter.dark_repeat_turn
+        return arbiter.dark_repeat_turn and (
+            self._decisions - self._last_turn > config.repetition.window
+        )
+
     @staticmethod
     def _select(
         agents: dict[str, Agent],
@@ -352,11 +370,15 @@ class PriorityArbiter(Arbiter):
     ) -> Selection:
         """The agent's choice; a rover whose view has not changed for the repetition window
         (`repeating`) is not getting anywhere, so it explores at `repeating_epsilon` at
-        least: a settled table can hold a loop that greedy choice would repeat for good."""
+        least: a settled table can hold a loop that greedy choice would repeat for good.
+        The speed choice keeps `epsilon_min` only with `floor_speed`: the loops are in where
+        the rover goes."""
         table = agents[name].table
         state = states[name]
         exploration = ctx.config.exploration
         floor = exploration.repeating_epsilon if repeating else 0.0
+        if name == "obstacle" and not exploration.floor_speed:
+            exploration = exploration.replace(epsilon_min=0.0)
         visits = table.visits[state] if name == "goal" else None
         return select_action(
             table.values[state], exploration, ctx.runs_completed, ctx.rng, allowed, floor, visits

@@ -84,6 +84,7 @@ class ExplorationConfig(Section):
     epsilon_initial: Fraction
     epsilon_decay: Fraction
     epsilon_min: Fraction
+    floor_speed: bool
     temperature_initial: Positive
     temperature_decay: Fraction
     temperature_min: Positive
@@ -110,6 +111,7 @@ class ArbiterConfig(Section):
     dark_view: Literal["learn", "wander"]
     dark_repeat_turn: bool
     glimmer_before_turn: bool
+    dark_turn_hold: bool
     w_learning_rate: Fraction
 
 

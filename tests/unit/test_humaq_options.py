@@ -251,11 +251,32 @@ def test_a_glimmer_wins_over_the_repeating_view_turn_unless_told_otherwise():
     repeating = perceive(obs(NIGHT_AGAIN), 1, config, obs(NIGHT).sweep)
     assert repeating.glimmer == 4 and repeating.rep == 1
     rng = np.random.default_rng(0)
-    assert wander_heading(repeating, rng) == (4, "no light seen: glimmer at sector 4")
+    assert wander_heading(repeating, rng) == (4, "no light seen: glimmer at sector 4", False)
     turns = {wander_heading(repeating, rng, glimmer_first=False)[0] for _ in range(50)}
     assert turns == set(range(1, 8))  # the turn first: the glimmer is ignored
     assert load_humaq_config().arbiter.glimmer_before_turn
     assert not load_humaq_config(PAPER).arbiter.glimmer_before_turn
+
+
+def test_the_speed_choice_decays_below_the_exploration_floor_the_direction_keeps():
+    def explored(config, runs_completed=4, n=2000):
+        p = HuMAQ(config, np.random.default_rng(3))
+        p.runs_completed = runs_completed  # set E
+        counts = {"goal": 0, "obstacle": 0}
+        for k in range(n):
+            p.begin_run(k)
+            flags = p.decide(obs(LIGHT)).info["actions"]["explored"]
+            p.learn(obs(LIGHT), reached_goal=False)
+            counts = {name: counts[name] + flags[name] for name in counts}
+        return {name: c / n for name, c in counts.items()}
+
+    default = load_humaq_config()
+    assert default.exploration.epsilon_min == 0.1 and not default.exploration.floor_speed
+    rates = explored(default)  # epsilon at set E: max(0.1, 0.15 * 0.5^4) for the direction
+    assert 0.06 < rates["goal"] < 0.13  # 0.1 x 7/8 of the draws pick another sector
+    assert rates["obstacle"] < 0.02  # 0.15 * 0.5^4 = 0.009 (x 4/5 pick another level)
+    rates = explored(load_humaq_config({"exploration": {"floor_speed": True}}))
+    assert 0.06 < rates["obstacle"] < 0.11  # 0.1 x 4/5
 
 
 def test_a_dark_view_that_repeats_turns_the_wander_to_a_random_open_sector():
@@ -265,7 +286,7 @@ def test_a_dark_view_that_repeats_turns_the_wander_to_a_random_open_sector():
     turns = {wander_heading(repeating, rng)[0] for _ in range(50)}
     assert turns == set(range(1, 8))  # never on along the heading that is getting nowhere
     walled = perceive(obs(DARK, (255.0,) + (20.0,) * 7), 1, config)
-    assert wander_heading(walled, rng) == (0, "no light seen: wander")  # nowhere else to go
+    assert wander_heading(walled, rng) == (0, "no light seen: wander", False)  # nowhere to go
     assert wander_heading(repeating, rng, repeat_turn=False)[0] == 0
     p = policy(config)  # through the repetition tracker: the fifth same sweep turns the rover
     sectors = []
@@ -273,6 +294,26 @@ def test_a_dark_view_that_repeats_turns_the_wander_to_a_random_open_sector():
         sectors.append(p.decide(obs(DARK)).sector)
         p.learn(obs(DARK), reached_goal=False)
     assert sectors[:4] == [0, 0, 0, 0] and sectors[4] != 0
+
+
+def test_after_a_turn_the_wander_holds_its_new_heading_for_a_window_run_and_tumble():
+    def sectors(hold, n=12):
+        arbiter = {"dark_view": "wander", "dark_repeat_turn": True, "dark_turn_hold": hold}
+        p = policy(cfg(**GLIMMER, arbiter=arbiter))
+        out = []
+        for _ in range(n):  # a dark region: every view the same, so every one repeats
+            out.append(p.decide(obs(DARK)).sector)
+            p.learn(obs(DARK), reached_goal=False)
+        return out
+
+    window = load_humaq_config().repetition.window
+    held = sectors(True)
+    assert held[: window - 1] == [0] * (window - 1) and held[window - 1] != 0  # the tumble
+    assert held[window : 2 * window] == [0] * window  # the run: on along the new heading
+    assert held[2 * window] != 0  # the view still repeats: tumble again
+    assert all(s != 0 for s in sectors(False)[window - 1 :])  # a turn every update
+    assert load_humaq_config().arbiter.dark_turn_hold
+    assert not load_humaq_config(PAPER).arbiter.dark_turn_hold
 
 
 def test_a_choice_into_the_dark_is_credited_when_light_is_seen_again():
@@ -396,14 +437,24 @@ def test_replay_rebuilds_a_default_run_from_before_the_glimmer_without_it():
     del recorded["ranks"]["glimmer_counts"]
     del recorded["arbiter"]["dark_repeat_turn"]
     del recorded["arbiter"]["glimmer_before_turn"]
+    del recorded["arbiter"]["dark_turn_hold"]
     for key in ("goal_rank_share", "goal_repeating_b1_share"):
         del recorded["learning"]["prior"][key]
     rebuilt = load_humaq_config(_with_preset(recorded))
     assert rebuilt.arbiter.dark_view == "wander"  # the wander it had, as it was then
     assert rebuilt.ranks.glimmer_counts == 0.0 and not rebuilt.arbiter.dark_repeat_turn
-    assert not rebuilt.arbiter.glimmer_before_turn
+    assert not rebuilt.arbiter.glimmer_before_turn and not rebuilt.arbiter.dark_turn_hold
     prior = rebuilt.learning.prior
     assert (prior.goal_rank_share, prior.goal_repeating_b1_share) == (0.0, 1.0)
+
+
+def test_replay_rebuilds_a_default_run_from_before_the_speed_floor_with_it():
+    from mission.replay.policy import _with_preset
+
+    recorded = load_humaq_config().to_dict()
+    del recorded["exploration"]["floor_speed"]  # then every agent explored at epsilon_min
+    rebuilt = load_humaq_config(_with_preset(recorded))
+    assert rebuilt.exploration.floor_speed and rebuilt.exploration.epsilon_min == 0.1
 
 
 def test_the_dark_margin_follows_the_sweeps_own_noise():
