@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import gymnasium
 
-from companion.humaq.types import Policy
+from companion.humaq.types import Decision, Policy
 from mission.campaign import POLICY_STREAM, SIM_STREAM, CampaignPlan, default_settings, derived_seed
 from mission.gym.spaces import ActionSet
 from mission.methods import build_policy
@@ -102,7 +102,14 @@ class MethodAgent:
         self.policy.begin_run(index)
 
     def act(self, observation: Any, info: dict[str, Any]) -> int:
-        return self.actions.index(self.policy.decide(info["observation"]))
+        return self.actions.index(self.decide(info))
+
+    def decide(self, info: dict[str, Any]) -> Decision:
+        """The method's decision on the step's observation, having seen the sweeps that
+        reset's info says came before the first one, as the companion shows them to it."""
+        for looked in info.get("looked", ()):
+            self.policy.look(looked)
+        return self.policy.decide(info["observation"])
 
     def observe(
         self, reward: float, observation: Any, terminated: bool, truncated: bool,

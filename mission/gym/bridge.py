@@ -28,6 +28,13 @@ from mission.methods.base import BaselinePolicy, Choice
 
 
 @dataclass(frozen=True)
+class Looked:
+    """A sweep the loop took before the run's first decision (`head.start_sweeps`)."""
+
+    obs: Observation
+
+
+@dataclass(frozen=True)
 class Decide:
     """The loop wants an action for `obs` (the start of an update)."""
 
@@ -59,7 +66,7 @@ class Failed:
     error: BaseException
 
 
-Event = Decide | Learned | Ended | Failed
+Event = Looked | Decide | Learned | Ended | Failed
 _ABORT = object()  # sent instead of an action: end the run (reset, close)
 
 
@@ -85,6 +92,9 @@ class EnvPolicy(BaselinePolicy):
         self._events = events
         self._commands = commands
         self._goal_reached = goal_reached
+
+    def look(self, obs: Observation) -> None:
+        self._events.put(Looked(obs))
 
     def choose(self, obs: Observation, percepts: Percepts) -> Choice:
         self._events.put(Decide(obs, percepts))

@@ -24,7 +24,7 @@ from companion.humaq.config import HumaqConfig, load_humaq_config
 from companion.humaq.states import Percepts
 from companion.humaq.types import Observation
 from companion.link import LinkError
-from mission.gym.bridge import CompanionRun, Decide, Ended, Learned
+from mission.gym.bridge import CompanionRun, Decide, Ended, Learned, Looked
 from mission.gym.config import GymConfig, default_table, load_gym_config
 from mission.gym.spaces import ActionSet, SensorBounds, state_of, state_space
 from mission.runner import TIME_LIMIT, companion_config_for, virtual_vehicle
@@ -136,7 +136,8 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         self._end_run()
         sim_seed = seed if seed is not None else int(self.np_random.integers(SEED_LIMIT))
         self._run = self._start_run(sim_seed)
-        decide = next((e for e in self._run.start() if isinstance(e, Decide)), None)
+        events = self._run.start()
+        decide = next((e for e in events if isinstance(e, Decide)), None)
         if decide is None:
             summary, self._run = self._run.summary, None
             why = f"{summary.end_reason} ({summary.detail})" if summary else "no decision ()"
@@ -149,6 +150,8 @@ class HumaqRoverEnv(gymnasium.Env[Any, np.int64]):
         self._last_action, self._last_reward = None, 0.0
         self.trajectory = []
         info = self._info(decide.obs, goal_reached=False, update_closed=False)
+        # the sweeps before the first decision, which a policy may compare the first with
+        info["looked"] = [e.obs for e in events if isinstance(e, Looked)]
         return self._observation(decide.obs, decide.percepts), info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:

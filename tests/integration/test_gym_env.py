@@ -176,8 +176,8 @@ def test_flat_battery_terminates(tmp_path):
     assert info["end_reason"] == "battery_flat" and info["battery_critical"]
 
 
-def _short_mission(tmp_path: Path, old: str, new: str) -> Path:
-    text = (Path(mission.__file__).parent.parent / "sitl/missions/indoor.toml").read_text()
+def _short_mission(tmp_path: Path, old: str, new: str, name: str = "indoor") -> Path:
+    text = (Path(mission.__file__).parent.parent / f"sitl/missions/{name}.toml").read_text()
     path = tmp_path / "short.toml"
     path.write_text(text.replace(old, new))
     return path
@@ -274,7 +274,7 @@ class _SweepRecordingAgent(MethodAgent):
         self.decided.append([])
 
     def act(self, observation: Any, info: dict[str, Any]) -> int:
-        decision = self.policy.decide(info["observation"])
+        decision = self.decide(info)
         sweep = json.loads(json.dumps(dataclasses.asdict(info["observation"].sweep)))
         self.decided[-1].append((sweep, decision.sector, decision.speed_level))
         return self.actions.index(decision)
@@ -286,17 +286,22 @@ def _recorded_updates(run_dir: str) -> list[tuple[dict[str, Any], int | None, in
     return [(u["sweep"], u["decision"]["sector"], u["decision"]["speed_level"]) for u in updates]
 
 
-@pytest.mark.parametrize("method", sorted(METHODS))
-def test_method_agents_on_the_env_repeat_the_campaigns_runs(method, tmp_path):
+@pytest.mark.parametrize(
+    ("method", "name"),
+    [(m, "indoor") for m in sorted(METHODS)] + [("humaq", "concrete_night")],
+)
+def test_method_agents_on_the_env_repeat_the_campaigns_runs(method, name, tmp_path):
     """goal="light" (the companion's own stop, as campaigns): every campaign method decides on
     the same sweeps (readings, heading, vehicle time) and chooses the same actions, update for
     update, with the same time and ground-truth outcome per set and, for HuMAQ, the same final
     tables as `run_trial`, bit for bit. The update limit is lowered to SHORT_SET_UPDATES: most
     methods still reach the lamp within it, the slow learners (humaq_paper, monolithic) end
-    at the limit, so both ends are compared in a fraction of the 200-update sets' time."""
+    at the limit, so both ends are compared in a fraction of the 200-update sets' time.
+    At night the first decision turns to a glimmer only with the sweep before it, which
+    reset's info["looked"] hands the agent."""
     sets = 2
     mission_file = _short_mission(
-        tmp_path, "max_updates = 200", f"max_updates = {SHORT_SET_UPDATES}"
+        tmp_path, "max_updates = 200", f"max_updates = {SHORT_SET_UPDATES}", name
     )
     env = _make(goal="light", mission=mission_file)
     agent = _SweepRecordingAgent.for_env(env, method, campaign_seed=0, trial=0)
