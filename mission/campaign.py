@@ -270,12 +270,17 @@ class CampaignPlan:
 
 
 def defaults_digest() -> str:
-    """SHA-256 of the simulator's, companion's and learning core's default settings files:
-    a resumed campaign reuses a finished trial only if they have not changed since."""
+    """SHA-256 of the simulator's, companion's and learning core's default settings files and
+    the core's presets: a resumed campaign reuses a finished trial only if they have not
+    changed since."""
     h = hashlib.sha256()
     for package, name in (("sitl", "defaults.toml"), ("companion", "defaults.toml"),
                           ("companion.humaq", "defaults.toml")):  # fmt: skip
         h.update(resources.files(package).joinpath(name).read_bytes())
+    presets = resources.files("companion.humaq").joinpath("presets")
+    for preset in sorted(presets.iterdir(), key=lambda p: p.name):
+        if preset.name.endswith(".toml"):
+            h.update(preset.name.encode() + preset.read_bytes())
     return h.hexdigest()
 
 

@@ -263,12 +263,14 @@ class PriorityArbiter(Arbiter):
         self._episode: list[_GoalUpdate] = []  # this run's goal updates, for end-of-run replay
         self._decisions = 0  # this run's
         self._last_turn: int | None = None  # the decision of the wander's last turn, this run
+        self._glimmer_held = 0  # decisions in a row a glimmer has held a repeating view
 
     def begin_run(self) -> None:
         self._wander = None
         self._episode = []
         self._decisions = 0
         self._last_turn = None
+        self._glimmer_held = 0
 
     def end_run(self, agents: dict[str, Agent], ctx: Context) -> None:
         """Backward replay (`learning.replay_passes`): the run's goal updates again, newest
@@ -317,10 +319,12 @@ class PriorityArbiter(Arbiter):
         wander = not percepts.light_seen and cfg.arbiter.dark_view == "wander"
         if wander:
             heading, seen, turned = wander_heading(
-                percepts, ctx.rng, self._may_turn(cfg), cfg.arbiter.glimmer_before_turn
+                percepts, ctx.rng, self._may_turn(cfg), self._glimmer_first(cfg)
             )
             if turned:
                 self._last_turn = self._decisions
+            held = bool(percepts.rep) and percepts.glimmer is not None and not turned
+            self._glimmer_held = self._glimmer_held + 1 if held else 0
             sector, creep, notes = self.rule_one(heading, percepts, cfg)
             notes = [seen, *notes]
         else:
@@ -347,11 +351,20 @@ class PriorityArbiter(Arbiter):
             notes=notes,
         )
 
+    def _glimmer_first(self, config: HumaqConfig) -> bool:
+        """`glimmer_before_turn`, for at most a repetition window of decisions in a row: a
+        glimmer that stays put while the view repeats is a rover stuck short of it (a pillar
+        beside the wheels), and then the turn is what frees it."""
+        held = self._glimmer_held < config.repetition.window
+        return config.arbiter.glimmer_before_turn and held
+
     def _may_turn(self, config: HumaqConfig) -> bool:
         """The wander's repeating-view turn is on and, with `dark_turn_hold`, more than a
-        repetition window of decisions has passed since its last turn in this run: run and
-        tumble, as a bacterium searches, where turning at every update would be a random walk
-        that goes nowhere in a dark region whose every view repeats."""
+        repetition window of decisions has passed since its last turn in this run (the
+        window's sweeps then all come from the new heading, and one more drive along it was
+        what the tuning runs measured): straight runs between turns, where turning at every
+        update would be a random walk that goes nowhere in a dark region whose every view
+        repeats."""
         arbiter = config.arbiter
         if not arbiter.dark_turn_hold or self._last_turn is None:
             return arbiter.dark_repeat_turn

@@ -108,6 +108,8 @@ class HuMAQ:
         """An earlier sweep of the run's first view: the one a glimmer in the first decision
         is checked against (it does not count for repetition, which the rover's moves
         measure)."""
+        if self._run_index is None or self._update_index or self._open is not None:
+            raise RuntimeError("HuMAQ.look() is for the sweeps before a run's first decision")
         self._seen = (obs, perceive(obs, 0, self.config))
 
     def decide(self, obs: Observation) -> Decision:
@@ -287,6 +289,10 @@ class HuMAQ:
         exploration = self.config.exploration
         if exploration.strategy == "epsilon_greedy":
             explore = {"epsilon": exploration.epsilon(self.runs_completed)}
+            if not exploration.floor_speed:  # the speed choice's: the schedule alone
+                explore["speed_epsilon"] = exploration.replace(epsilon_min=0.0).epsilon(
+                    self.runs_completed
+                )
         else:
             explore = {"temperature": exploration.temperature(self.runs_completed)}
         moving = arbitration is not None and arbitration.sector is not None

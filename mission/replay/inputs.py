@@ -12,7 +12,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from companion.config import CompanionConfig, ConfigError, load_config
+import msgspec
+
+from companion.config import CompanionConfig, CompanionTables, ConfigError, load_config
 from companion.humaq import QTableError
 from companion.tablefile import load_read_only
 
@@ -57,16 +59,30 @@ def _config(path: Path, overrides: dict[str, Any] | None = None) -> CompanionCon
         raise ReplayError(str(exc)) from None
 
 
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
+        raise ReplayError(f"{path}: not a readable TOML file: {exc}") from None
+
+
+def _tlog_config(path: Path) -> CompanionConfig:
+    """A bare tlog's --config: the run's own config.toml (every table the companion writes)
+    is read as a record, keys it predates as its run had them; a partial file is laid over
+    today's defaults."""
+    if {f.name for f in msgspec.structs.fields(CompanionTables)} <= set(_read_toml(path)):
+        return _recorded_config(path)
+    return _config(path)
+
+
 def _recorded_config(path: Path) -> CompanionConfig:
     """A run directory's config.toml (every key the companion had), keys it predates set as
     its run had them."""
-    try:
-        recorded = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
-        raise ReplayError(f"{path}: not a readable TOML file: {exc}") from None
+    recorded = _read_toml(path)
     missing: dict[str, Any] = {}
     for (table, key), value in KEYS_BEFORE_THEY_EXISTED.items():
-        if key not in recorded.get(table, {}):
+        section = recorded.get(table)
+        if isinstance(section, dict) and key not in section:  # else the loader says what's wrong
             missing.setdefault(table, {})[key] = value
     return _config(path, missing)
 
@@ -82,7 +98,7 @@ def resolve_inputs(
         # a bare tlog: --config / --qtables describe the recorded run itself
         return RunInputs(
             tlog=src,
-            config=None if config_path is None else _config(config_path),
+            config=None if config_path is None else _tlog_config(config_path),
             initial_state=None if qtables_path is None else load_tables(qtables_path),
         )
     if not (src / TLOG_NAME).is_file():

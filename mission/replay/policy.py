@@ -41,10 +41,15 @@ class RecordingPolicy:
         self.inner = inner
         self.link = link
         self.steps: list[Step] = []
+        self.looked: list[Observation] = []  # the sweeps before the first decision
         self._open: tuple[Observation, Decision, int] | None = None
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
+
+    def look(self, obs: Observation) -> None:
+        self.inner.look(obs)
+        self.looked.append(obs)
 
     def decide(self, obs: Observation) -> Decision:
         decision = self.inner.decide(obs)

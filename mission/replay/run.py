@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.cli.run import identity_of
 from companion.config import load_config
 from companion.controller import RunSummary, run_mission
+from companion.humaq.types import Observation
 from companion.link import Identity
 from companion.record import POLICY_KIND_HUMAQ
 from mission.gc_pause import gc_paused
@@ -75,6 +76,7 @@ class ReplayResult:
     elapsed_s: float = 0.0  # reading the log and re-running the controller, one pass
     telemetry: Telemetry = field(default_factory=Telemetry)
     steps: list[Step] = field(default_factory=list)
+    looked: list[Observation] = field(default_factory=list)  # sweeps before the first decision
     summary: RunSummary | None = None
     recorded_end_reason: str | None = None
     mismatches: list[Mismatch] = field(default_factory=list)
@@ -177,6 +179,7 @@ def replay_path(
                 wall_clock=lambda: 0.0, wall_sleep=lambda _s: None,
             )  # fmt: skip
             result.steps = policy.steps
+            result.looked = policy.looked
             result.rng_state_end = inner.rng.bit_generator.state
             result.mode = "replay"
         collections.deque(messages, maxlen=0)  # the rest: telemetry after the controller stopped
@@ -211,7 +214,9 @@ def replay_path(
         result.mode = "verify"
         _verify(result, inputs, outgoing, link, inner.state_dict(), settings)
     if inputs.run_dir is not None and (qtables is not None or config is not None):
-        result.what_if = what_if(result.steps, cfg, inputs.initial_state, qtables, config)
+        result.what_if = what_if(
+            result.steps, cfg, inputs.initial_state, qtables, config, result.looked
+        )
         result.what_if_updates = len(result.steps)
     return result
 

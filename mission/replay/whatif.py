@@ -8,13 +8,14 @@ where the recorded decisions took it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import tomlconf
 from companion.config import CompanionConfig, ConfigError, with_overrides
-from companion.humaq.types import Decision
+from companion.humaq.types import Decision, Observation
 from mission.replay.inputs import ReplayError, load_tables
 from mission.replay.policy import Step, build_policy
 
@@ -38,8 +39,10 @@ def what_if(
     initial_state: dict[str, Any] | None,
     qtables: Path | None,
     config: Path | None,
+    looked: Sequence[Observation] = (),
 ) -> list[WhatIfDiff]:
-    """Run the recorded observations through the alternative policy, open loop."""
+    """Run the recorded observations through the alternative policy, open loop (after the
+    sweeps the run `looked` at before its first decision, as the companion showed them)."""
     alt_cfg = recorded
     if config is not None:
         try:
@@ -48,6 +51,8 @@ def what_if(
             raise ReplayError(f"{config}: cannot use as alternative settings: {exc}") from None
     alt = build_policy(alt_cfg, load_tables(qtables) if qtables is not None else initial_state)
     alt.begin_run(alt_cfg.run.run_index)
+    for obs in looked:
+        alt.look(obs)
     diffs: list[WhatIfDiff] = []
     for step in steps:
         decision = alt.decide(step.obs)

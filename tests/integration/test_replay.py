@@ -29,19 +29,22 @@ UPDATES = 5
 SEED = 7
 
 
+# the paper preset: its untrained rover explores by softmax and is far from the lamp for all
+# the updates, so other tables and seeds decide differently (what-if)
+PAPER = {"preset": "paper"}
+
+
 def record_in_process(
-    run_dir: Path, *, seed: int = SEED, updates: int = UPDATES, head: dict | None = None
-) -> Path:
+    run_dir: Path, *, seed: int = SEED, updates: int = UPDATES, head: dict | None = None,
+    name: str = MISSION, humaq: dict = PAPER,
+) -> Path:  # fmt: skip
     """One companion run against the in-process simulator, recorded like `humaq companion`."""
-    mission = load_mission(MISSION)
+    mission = load_mission(name)
     cfg = with_overrides(
         load_config(),
         {"run": {"seed": seed, "max_updates": updates},
          "goal": {"light_threshold": mission.goal.light_threshold},
-         "head": head or {},
-         # the paper preset: its untrained rover explores by softmax and is far from the
-         # lamp for all the updates, so other tables and seeds decide differently (what-if)
-         "humaq": {"preset": "paper"}},
+         "head": head or {}, "humaq": humaq},
     )  # fmt: skip
     policy = HuMAQ(load_humaq_config(cfg.humaq), np.random.default_rng(cfg.run.seed))
     sitl = VirtualSitl(mission, seed=seed)
@@ -170,10 +173,32 @@ def test_a_record_from_before_the_look_sweep_replays_with_none(tmp_path):
     config.write_text("".join(line for line in lines if not line.startswith("start_sweeps")))
     result = replay_path(run, verify=True)
     assert result.mismatches == [] and result.tables_identical is True
+    # the same config.toml beside the bare tlog is read as the record it is
+    bare = replay_path(run / "mavlink.tlog", verify=True, config=config,
+                       qtables=run / "qtables_initial.npz")  # fmt: skip
+    assert bare.mismatches == [] and bare.commands_compared == result.commands_compared
+    # a partial settings file beside a bare tlog gets today's defaults, the look sweep too
+    partial = tmp_path / "partial.toml"
+    partial.write_text(f"[run]\nseed = {SEED}\n")
+    from mission.replay.inputs import resolve_inputs
+
+    assert resolve_inputs(run / "mavlink.tlog", config_path=partial).config.head.start_sweeps == 2
     # the same record claiming today's default look sweep no longer matches its log
     config.write_text("".join(line.replace("= 1", "= 2") if line.startswith("start_sweeps")
                               else line for line in lines))  # fmt: skip
     assert replay_path(run, verify=True).mismatches
+
+
+def test_a_default_night_run_replays_and_its_own_tables_change_nothing(tmp_path):
+    """The default learner at night turns to the glimmer at its first decision, which it
+    sees only against the look sweep: verify and a what-if with the run's own tables and
+    settings both go through that sweep, so neither finds a difference."""
+    run = record_in_process(tmp_path / "run", name="concrete_night", humaq={})
+    first = json.loads((run / "updates.jsonl").read_text().splitlines()[0])
+    assert first["decision"]["info"]["percepts"]["glimmer"] is not None
+    result = replay_path(run, verify=True, qtables=run / "qtables_initial.npz")
+    assert result.mismatches == [] and result.tables_identical is True
+    assert len(result.looked) == 1 and result.what_if == []
 
 
 def test_what_if_other_tables_and_same_tables(virtual_run, tmp_path):

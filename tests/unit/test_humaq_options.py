@@ -296,6 +296,28 @@ def test_a_dark_view_that_repeats_turns_the_wander_to_a_random_open_sector():
     assert sectors[:4] == [0, 0, 0, 0] and sectors[4] != 0
 
 
+def test_a_glimmer_holds_a_repeating_view_for_one_window_then_the_turn_frees_the_rover():
+    def notes(glimmer_first, n=11):
+        arbiter = {"dark_view": "wander", "dark_repeat_turn": True,
+                   "glimmer_before_turn": glimmer_first}  # fmt: skip
+        p = policy(cfg(**GLIMMER, arbiter=arbiter))
+        p.look(obs(NIGHT))
+        out = []
+        for _ in range(n):  # the same faint lamp every sweep: a rover stuck short of it
+            out.append(p.decide(obs(NIGHT_AGAIN)).info["actions"]["notes"][0])
+            p.learn(obs(NIGHT_AGAIN), reached_goal=False)
+        return out
+
+    window = load_humaq_config().repetition.window
+    glimmer, turn = "no light seen: glimmer at sector 4", "no light seen, view repeats: turn"
+    first = notes(True)  # the view repeats from the window-th sweep (the look does not count)
+    assert first[: 2 * window - 1] == [glimmer] * (2 * window - 1)
+    assert first[2 * window - 1].startswith(turn)  # a window of repeating views held: turn
+    later = notes(False)
+    assert later[: window - 1] == [glimmer] * (window - 1)
+    assert later[window - 1].startswith(turn)  # the turn first, at once
+
+
 def test_after_a_turn_the_wander_holds_its_new_heading_for_a_window_run_and_tumble():
     def sectors(hold, n=12):
         arbiter = {"dark_view": "wander", "dark_repeat_turn": True, "dark_turn_hold": hold}
