@@ -366,11 +366,12 @@ class PriorityArbiter(Arbiter):
         update would be a random walk that goes nowhere in a dark region whose every view
         repeats."""
         arbiter = config.arbiter
-        if not arbiter.dark_turn_hold or self._last_turn is None:
-            return arbiter.dark_repeat_turn
-        return arbiter.dark_repeat_turn and (
-            self._decisions - self._last_turn > config.repetition.window
+        holding = (
+            arbiter.dark_turn_hold
+            and self._last_turn is not None
+            and self._decisions - self._last_turn <= config.repetition.window
         )
+        return arbiter.dark_repeat_turn and not holding
 
     @staticmethod
     def _select(
@@ -390,8 +391,8 @@ class PriorityArbiter(Arbiter):
         state = states[name]
         exploration = ctx.config.exploration
         floor = exploration.repeating_epsilon if repeating else 0.0
-        if name == "obstacle" and not exploration.floor_speed:
-            exploration = exploration.replace(epsilon_min=0.0)
+        if name == "obstacle":
+            exploration = exploration.for_speed()
         visits = table.visits[state] if name == "goal" else None
         return select_action(
             table.values[state], exploration, ctx.runs_completed, ctx.rng, allowed, floor, visits

@@ -95,6 +95,11 @@ class ExplorationConfig(Section):
         """Exploration probability for a run after `runs_completed` earlier runs."""
         return max(self.epsilon_min, self.epsilon_initial * self.epsilon_decay**runs_completed)
 
+    def for_speed(self) -> ExplorationConfig:
+        """The exploration of the speed choice: without the floor unless `floor_speed` (the
+        loops the floor breaks are in where the rover goes)."""
+        return self if self.floor_speed else self.replace(epsilon_min=0.0)
+
     def temperature(self, runs_completed: int) -> float:
         """Softmax temperature for a run after `runs_completed` earlier runs."""
         return max(

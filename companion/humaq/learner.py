@@ -289,10 +289,8 @@ class HuMAQ:
         exploration = self.config.exploration
         if exploration.strategy == "epsilon_greedy":
             explore = {"epsilon": exploration.epsilon(self.runs_completed)}
-            if not exploration.floor_speed:  # the speed choice's: the schedule alone
-                explore["speed_epsilon"] = exploration.replace(epsilon_min=0.0).epsilon(
-                    self.runs_completed
-                )
+            if not exploration.floor_speed:
+                explore["speed_epsilon"] = exploration.for_speed().epsilon(self.runs_completed)
         else:
             explore = {"temperature": exploration.temperature(self.runs_completed)}
         moving = arbitration is not None and arbitration.sector is not None

@@ -70,15 +70,17 @@ def _tlog_config(path: Path) -> CompanionConfig:
     """A bare tlog's --config: the run's own config.toml (every table the companion writes)
     is read as a record, keys it predates as its run had them; a partial file is laid over
     today's defaults."""
-    if {f.name for f in msgspec.structs.fields(CompanionTables)} <= set(_read_toml(path)):
-        return _recorded_config(path)
+    recorded = _read_toml(path)
+    if {f.name for f in msgspec.structs.fields(CompanionTables)} <= set(recorded):
+        return _recorded_config(path, recorded)
     return _config(path)
 
 
-def _recorded_config(path: Path) -> CompanionConfig:
-    """A run directory's config.toml (every key the companion had), keys it predates set as
-    its run had them."""
-    recorded = _read_toml(path)
+def _recorded_config(path: Path, recorded: dict[str, Any] | None = None) -> CompanionConfig:
+    """A run directory's config.toml (every key the companion had; `recorded`, if already
+    read), keys it predates set as its run had them."""
+    if recorded is None:
+        recorded = _read_toml(path)
     missing: dict[str, Any] = {}
     for (table, key), value in KEYS_BEFORE_THEY_EXISTED.items():
         section = recorded.get(table)
